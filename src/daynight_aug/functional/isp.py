@@ -1,0 +1,66 @@
+"""The paper's gamma-only ISP (Yang et al., IJCAI 2024, Section 3.4).
+
+Between an sRGB-like image and a *dark raw* frame in digital numbers (DN). Raw values are
+black-level subtracted DN of a ``bit_depth`` sensor (white level ``s_bit = 2**bit_depth - 1``).
+
+Forward model of the simulated dark raw (paper, "From RGB to simulated dark raw image")::
+
+    R = s_bit * I ** (1 / g_n) / s_n            g_n = 1/2.2, s_n ~ U(100, 300)
+
+and the way back (paper's output equation with ELD's placement of the digital gain, see
+``docs/noise.md``)::
+
+    I' = clip(s_n * R' / s_bit, 0, 1) ** g_n
+
+The fuller inverse ISP of Brooks et al. (2019) lives in :mod:`daynight_aug.functional.unprocess`.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .color import per_sample, safe_pow
+
+G_N = 1 / 2.2
+
+
+def white_level(bit_depth: int) -> float:
+    """``s_bit = 2**bit_depth - 1`` (DN), the quantisation factor of the paper."""
+    if not 1 <= int(bit_depth) <= 24:
+        raise ValueError(f"bit_depth: expected an integer in [1, 24], got {bit_depth}")
+    return float(2 ** int(bit_depth) - 1)
+
+
+def rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
+    """Simulated dark raw frame ``R = s_bit * I**(1/g_n) / s_n`` (paper Sec. 3.4).
+
+    Parameters
+    ----------
+    image : torch.Tensor
+        Gamma-encoded image in [0, 1], shape ``(B, C, H, W)``.
+    ratio : float or torch.Tensor
+        Light scale factor ``s_n`` (dimensionless, >= 1), scalar or per-sample ``(B,)``.
+    bit_depth : int
+        Sensor bit depth; white level ``2**bit_depth - 1`` DN.
+    g_n : float
+        Encoding gamma of the ISP; ``1/g_n`` linearises (paper and ELD: ``g_n = 1/2.2``).
+
+    Returns
+    -------
+    torch.Tensor
+        Raw values in DN, ``[0, s_bit / s_n]``, same shape and dtype as ``image``.
+    """
+    s_bit = white_level(bit_depth)
+    return safe_pow(image, 1.0 / g_n) * (s_bit / per_sample(ratio, image))
+
+
+def dark_raw_to_rgb(raw_dn: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
+    """Back to a gamma-encoded image: ``I' = clip(s_n * R / s_bit, 0, 1) ** g_n``.
+
+    The digital gain ``s_n`` multiplies the whole (noisy) raw frame, as in ELD; see
+    ``docs/noise.md`` for why the paper's printed ``(s_n R + K N_p + N_read) / s_bit`` is not used.
+    Values below 0 DN (read noise) clip to black; the power has a floor so its slope stays finite.
+    """
+    s_bit = white_level(bit_depth)
+    linear = torch.clamp(raw_dn * (per_sample(ratio, raw_dn) / s_bit), 0.0, 1.0)
+    return torch.clamp(safe_pow(linear, g_n), 0.0, 1.0)

@@ -1,0 +1,213 @@
+"""Physically based sensor noise on raw frames (ELD: Wei et al., CVPR 2020; paper Sec. 3.4).
+
+All ops take raw values in DN (digital numbers, black level subtracted) of any shape ``(B, ...)``;
+per-sample parameters are scalars or ``(B,)`` tensors broadcast over the trailing dimensions.
+Randomness comes only from ``generator``: ``None``, one ``torch.Generator``, or one generator per
+sample (then sample ``b`` depends on generator ``b`` only, so a batch equals its samples).
+
+The noise model (ELD Eq. 1-6, paper Eq. 8-9)::
+
+    R' = K * Poisson(R / K) + N_read + N_row,  then quantised to integer DN
+
+with system gain ``K`` in DN per electron.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import torch
+from scipy import stats
+
+from .._rng import Generators, normal, uniform
+from .color import per_sample
+
+EXACT_POISSON_BELOW = 64.0
+
+# Bracketing table of the exact Poisson sampler (see ``poisson``): lambda step and u bins.
+_TABLE_LAMBDA_STEP = 1.0 / 16.0
+_TABLE_U_BINS = 1024
+# Gauss-Legendre nodes and weights on [-1, 1] (4 points: exact for polynomials of degree 7).
+_GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(4))
+
+
+@functools.lru_cache(maxsize=8)
+def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Tables for exact Poisson inversion below ``threshold``.
+
+    With ``lam_j = j * step``, ``u_m = m / M`` and ``X(u, lam) = min{k : F(k; lam) > u}``:
+
+    * ``code[j, m]``, int16: ``X(u_m, lam_j)`` when it equals ``X(u_{m+1}, lam_{j+1})`` (then every
+      ``(u, lam)`` in the cell has that value, since ``X`` is non-decreasing in both), else
+      ``-1 - X(u_m, lam_j)`` (negative: the cell is ambiguous, its lower bracket encoded).
+    * ``cdf[j, k] = F(k; lam_j)``, float64, for the exact finish of ambiguous cells.
+
+    ``F`` is scipy's Poisson CDF in float64.
+    """
+    rows = int(math.ceil(threshold / _TABLE_LAMBDA_STEP)) + 2
+    lam = np.arange(rows) * _TABLE_LAMBDA_STEP
+    k_max = int(threshold + 12 * math.sqrt(threshold) + 40)
+    cdf = stats.poisson.cdf(np.arange(k_max)[None, :], lam[:, None])
+    edges = np.arange(_TABLE_U_BINS + 1) / _TABLE_U_BINS
+    inverse = np.stack([np.searchsorted(row, edges, side="right") for row in cdf])
+    inverse[:, -1] = k_max  # u -> 1 is never resolved by the table
+    lower, upper = inverse[:-1, :-1], inverse[1:, 1:]
+    code = np.where(lower == upper, lower, -1 - lower).astype(np.int16)
+    return torch.from_numpy(code).to(device), torch.from_numpy(cdf[:-1]).to(device)
+
+
+def _exact_poisson_finish(lam, u, row, start, cdf_table) -> torch.Tensor:
+    """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements (lam float64).
+
+    ``F(start; lam) = F(start; lam_j) - integral_{lam_j}^{lam} P(X = start; t) dt`` (since
+    ``dF(k; t)/dt = -P(X = k; t)``), the integral by 4-point Gauss-Legendre over an interval of
+    at most 1/16 (error far below float32's resolution of ``u``); then upward steps with the pmf
+    recurrence ``P(k + 1) = P(k) * lam / (k + 1)``, several at once.
+    """
+    u, k = u.double(), start.double()
+    log_factorial = torch.lgamma(k + 1.0)
+    half = (lam - row.double() * _TABLE_LAMBDA_STEP) / 2
+    nodes = torch.clamp(lam[:, None] - half[:, None] * (1 - _GL_NODES.to(lam.device)), min=1e-300)
+    unnormalised = torch.exp(k[:, None] * torch.log(nodes) - nodes) @ _GL_WEIGHTS.to(lam.device)
+    cdf = cdf_table[row, start] - half * unnormalised * torch.exp(-log_factorial)
+    pmf = torch.exp(k * torch.log(torch.clamp(lam, min=1e-300)) - lam - log_factorial)
+    return _step_up(k, pmf, cdf, lam, u)
+
+
+def _step_up(k, pmf, cdf, lam, u, width: int = 4) -> torch.Tensor:
+    """Smallest ``k' >= k`` with ``F(k') > u``, given ``pmf = P(k)`` and ``cdf = F(k)`` (float64).
+
+    Evaluates ``width`` further CDF values at once; the rare elements that need more recurse with
+    a four times wider block.
+    """
+    steps = k[:, None] + torch.arange(1, width + 1, device=k.device, dtype=k.dtype)
+    pmf_block = pmf[:, None] * torch.cumprod(lam[:, None] / steps, dim=1)
+    cdf_block = cdf[:, None] + torch.cumsum(pmf_block, dim=1)
+    below = (cdf_block <= u[:, None]).sum(1)
+    needs_step = cdf <= u
+    out = k + (below + 1) * needs_step
+    more = torch.nonzero(needs_step & (below == width)).squeeze(1)
+    if more.numel():
+        pick = functools.partial(torch.index_select, dim=0, index=more)
+        further = _step_up(
+            pick(k) + width, pick(pmf_block[:, -1]), pick(cdf_block[:, -1]), pick(lam), pick(u), width * 4
+        )
+        out.index_copy_(0, more, further)
+    return out
+
+
+def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float = EXACT_POISSON_BELOW) -> torch.Tensor:
+    """Poisson samples with means ``lam`` (counts, e.g. electrons); one uniform per element.
+
+    Two regimes, chosen per element:
+
+    * ``lam < exact_below``: exact in distribution, by inversion ``X = F^{-1}(U)``. The Poisson
+      inverse CDF is non-decreasing in both ``U`` and ``lam``, so tabulated values at the corners
+      of the cell ``[lam_j, lam_j + 1/16] x [m/1024, (m+1)/1024]`` bracket ``X``; where they agree
+      (about 9 elements in 10) the table value is exact, elsewhere an exact float64 evaluation of
+      the CDF finishes the inversion. Exact up to the float32 grid of ``U`` (steps of ``2**-24``).
+    * ``lam >= exact_below``: ``lam + sqrt(lam) * Phi^{-1}(U)``, a Gaussian whose mean and
+      variance are exactly the Poisson's (its skewness ``1/sqrt(lam)`` is not reproduced).
+
+    Negative means are treated as 0. Output has ``lam``'s shape and floating dtype.
+    """
+    if not exact_below > 0:
+        raise ValueError(f"exact_below: expected a positive threshold, got {exact_below}")
+    flat = lam.reshape(-1).float()
+    u = uniform(lam.shape, generator, flat.device).reshape(-1)
+    code_table, cdf_table = _poisson_tables(float(exact_below), flat.device)
+    width = code_table.shape[1]
+    scaled = torch.clamp(flat * (1.0 / _TABLE_LAMBDA_STEP), 0.0, exact_below / _TABLE_LAMBDA_STEP)
+    row = scaled.int()  # floor: scaled >= 0, and multiplying by 1/step = 16 is exact
+    cell = (u * _TABLE_U_BINS).int().add_(row, alpha=width)
+    code = code_table.view(-1).index_select(0, cell)
+    out = code.float()
+    ambiguous = torch.nonzero(code < 0).squeeze(1)
+    if ambiguous.numel():
+        pick = functools.partial(torch.index_select, dim=0, index=ambiguous)
+        start = -1 - pick(code).long()
+        lam_exact = pick(scaled).double() * _TABLE_LAMBDA_STEP
+        exact = _exact_poisson_finish(lam_exact, pick(u), pick(row).long(), start, cdf_table)
+        out.index_copy_(0, ambiguous, exact.float())
+    if float(flat.max()) >= exact_below:
+        gaussian = u.mul_(2.0).sub_(1.0).erfinv_().mul_(math.sqrt(2.0)).mul_(torch.sqrt(flat)).add_(flat)
+        # an arithmetic blend: torch.where with a data-dependent mask is ~4x slower on CPU
+        out.add_(gaussian.sub_(out).mul_(flat >= exact_below))
+    return out.view(lam.shape).to(lam.dtype)
+
+
+def shot_noise(raw_dn: torch.Tensor, gain, generator: Generators = None, exact_below: float = EXACT_POISSON_BELOW) -> torch.Tensor:
+    """Photon shot noise: ``K * Poisson(R / K)`` (ELD Eq. 2; paper Eq. 8).
+
+    Parameters
+    ----------
+    raw_dn : torch.Tensor
+        Noise-free raw signal ``R`` in DN, shape ``(B, ...)``; negative values count as 0.
+    gain : float or torch.Tensor
+        System gain ``K`` in DN per electron (> 0), scalar or per-sample ``(B,)``.
+    generator : torch.Generator, sequence of them, or None
+        See the module docstring.
+    exact_below : float
+        Electron count under which sampling is exact in distribution (see :func:`poisson`).
+
+    Returns
+    -------
+    torch.Tensor
+        Noisy raw in DN with mean ``R`` and variance ``K * R``; same shape and dtype.
+    """
+    k = per_sample(gain, raw_dn)
+    if bool((k <= 0).any()):
+        raise ValueError("gain: expected a system gain K > 0 (DN per electron)")
+    return poisson(raw_dn / k, generator, exact_below) * k
+
+
+def tukey_lambda_quantile(u: torch.Tensor, lam) -> torch.Tensor:
+    """Standard Tukey-lambda inverse CDF ``Q(u) = (u**lam - (1 - u)**lam) / lam``.
+
+    ``lam = 0`` is the logistic limit ``log(u / (1 - u))``; values with ``|lam| < 1e-6`` use it.
+    ``u`` must be in the open interval (0, 1); ``lam`` a scalar or per-sample ``(B,)``.
+    """
+    lam = per_sample(lam, u)
+    log_u, log_1mu = torch.log(u), torch.log1p(-u)
+    near_zero = lam.abs() < 1e-6
+    if bool(near_zero.all()):
+        return log_u.sub_(log_1mu)
+    safe_lam = torch.where(near_zero, torch.ones_like(lam), lam)
+    general = torch.exp(log_u * safe_lam).sub_(torch.exp(log_1mu * safe_lam)).div_(safe_lam)
+    if not bool(near_zero.any()):
+        return general
+    return torch.where(near_zero, log_u - log_1mu, general)
+
+
+def read_noise(like: torch.Tensor, scale, tukey_lambda=None, generator: Generators = None) -> torch.Tensor:
+    """Read noise in DN (ELD Eq. 4-5; paper Sec. 3.4).
+
+    Gaussian ``N(0, scale)`` when ``tukey_lambda`` is None, else ``scale`` times a standard
+    Tukey-lambda(``tukey_lambda``) variate drawn by inversion (``scipy.stats.tukeylambda`` with
+    ``scale``). ``scale`` (DN) and ``tukey_lambda`` are scalars or per-sample ``(B,)``.
+    Returns a tensor of ``like``'s shape, dtype and device.
+    """
+    scale = per_sample(scale, like)
+    if tukey_lambda is None:
+        return normal(like.shape, generator, like.device, like.dtype) * scale
+    u = uniform(like.shape, generator, like.device, torch.float32)
+    return tukey_lambda_quantile(u, tukey_lambda).to(like.dtype).mul_(scale)
+
+
+def row_noise(like: torch.Tensor, scale, generator: Generators = None) -> torch.Tensor:
+    """Row (banding) noise in DN: one ``N(0, scale)`` offset per row and channel (ELD Eq. 6).
+
+    ``like`` has shape ``(B, C, H, W)`` (or any ``(..., H, W)``); the returned tensor has the same
+    shape, constant along the last dimension.
+    """
+    if like.ndim < 2:
+        raise ValueError(f"like: expected at least 2 dimensions (..., H, W), got {tuple(like.shape)}")
+    rows = normal((*like.shape[:-1], 1), generator, like.device, like.dtype)
+    return (rows * per_sample(scale, rows)).expand(like.shape)
+
+
+def quantize(raw_dn: torch.Tensor) -> torch.Tensor:
+    """Round to integer DN (the ADC); adds variance 1/12 DN^2 to a signal spread over many DN."""
+    return torch.round(raw_dn)

@@ -1,0 +1,55 @@
+"""Wave-optics light sources: pupils, PSFs, spectra and procedural light-source images.
+
+The physics follows Wu et al. (ICCV 2021, "How to Train Neural Networks for Flare Removal"):
+a light source seen through a dirty lens is the lens's point-spread function,
+``PSF = |FFT(A exp(i 2 pi phi))|^2`` for a pupil transmission ``A`` (iris, dust, scratches) and
+phase ``phi`` (defocus), summed over wavelengths weighted by the camera's RGB responses, with the
+PSF scaled in proportion to the wavelength.
+
+Everything here is numpy float64 and runs on the CPU: it builds a light-source bank once (see
+``daynight_aug.flares.ProceduralBank``), not per training sample. Randomness comes only from a
+``numpy.random.Generator`` passed as ``rng``.
+
+Units: pupil lengths in pupil pixels; PSF positions in PSF pixels (angles, fixed at the reference
+wavelength); wavelengths in nm; phases in waves; temperatures in kelvin.
+"""
+
+from .aperture import (
+    Pupil,
+    add_dust,
+    add_scratches,
+    circular_aperture,
+    defocus_phase,
+    polygon_aperture,
+    random_pupil,
+)
+from .light_source import render_light_source, sample_cct, tone_map_psf
+from .psf import psf, pupil_field, spectral_psf
+from .spectrum import (
+    cct_spectral_weights,
+    cct_to_linear_srgb,
+    gaussian_responses,
+    planck,
+    wavelength_grid,
+)
+
+__all__ = [
+    "Pupil",
+    "add_dust",
+    "add_scratches",
+    "cct_spectral_weights",
+    "cct_to_linear_srgb",
+    "circular_aperture",
+    "defocus_phase",
+    "gaussian_responses",
+    "planck",
+    "polygon_aperture",
+    "psf",
+    "pupil_field",
+    "random_pupil",
+    "render_light_source",
+    "sample_cct",
+    "spectral_psf",
+    "tone_map_psf",
+    "wavelength_grid",
+]

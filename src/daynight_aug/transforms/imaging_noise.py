@@ -1,0 +1,195 @@
+"""ImagingNoise: the paper's Imaging Noise Generator (ING, Sec. 3.4) with ELD's noise model."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+
+from .._rng import draw_seeds, generators_from_seeds
+from ..cameras import ProfileTable, list_cameras, resolve_camera
+from ..functional import isp as gamma_isp
+from ..functional import noise as fn
+from ..functional import unprocess as unprocessing
+from ..params import Params
+from .base import RandomTransform, batch_size_of
+
+NOISE_COMPOSITIONS = ("P", "N", "TL", "P+N", "P+TL")
+ISP_MODELS = ("gamma", "unprocess")
+
+
+@dataclasses.dataclass(frozen=True)
+class ImagingNoiseParams(Params):
+    """Per-sample ING parameters, each ``(B,)``.
+
+    Attributes
+    ----------
+    ratio : light scale factor ``s_n`` (dimensionless); the digital gain that brightens back.
+    gain : system gain ``K``, DN per electron.
+    camera_index : index into the transform's ``cameras``.
+    gaussian_scale, tukey_scale, row_scale : noise sigmas/scales in DN drawn from the camera fit.
+    tukey_lambda : Tukey-lambda shape.
+    noise_seed : int64 seed of this sample's noise stream.
+    isp : unprocessing parameters when ``isp="unprocess"``, else None.
+    """
+
+    ratio: torch.Tensor
+    gain: torch.Tensor
+    camera_index: torch.Tensor
+    gaussian_scale: torch.Tensor
+    tukey_scale: torch.Tensor
+    tukey_lambda: torch.Tensor
+    row_scale: torch.Tensor
+    noise_seed: torch.Tensor
+    isp: unprocessing.UnprocessParams | None = None
+
+    nested = {"isp": unprocessing.UnprocessParams}
+
+
+def _check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a (min, max) pair of numbers, got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or not positive)):
+        raise ValueError(f"{name}: expected finite min <= max{' with min > 0' if positive else ''}, got {value!r}")
+    return lo, hi
+
+
+class ImagingNoise(RandomTransform):
+    """Night sensor noise: inverse ISP to a dark raw frame, shot + read noise, ISP back.
+
+    Per sample (paper Sec. 3.4, defaults reproduce the paper)::
+
+        R  = s_bit * I**(1/g_n) / s_n                      dark raw, DN (g_n = 1/2.2)
+        R' = K * Poisson(R / K) + N_read [+ N_row] [then rounded]
+        I' = clip(s_n * R' / s_bit, 0, 1) ** g_n
+
+    with ``s_n ~ U(ratio_range)``, ``log K ~ U(log gain_range)``, a camera drawn uniformly from
+    ``cameras`` and its read-noise parameters drawn from ELD's log-linear fits at ``K``.
+    The digital gain ``s_n`` multiplies the whole noisy raw (ELD; see ``docs/noise.md`` for why not
+    the paper's printed formula).
+
+    Parameters
+    ----------
+    gain_range : (float, float)
+        ``(K_min, K_max)``, DN per electron; paper: (0.1, 1).
+    ratio_range : (float, float)
+        ``s_n`` range; paper: (100, 300).
+    cameras : sequence of str or NoiseProfile
+        Camera profiles (built-in names, profiles, or .json/.toml paths); default: ELD's five.
+    noise : str
+        Composition: ``"P"`` (shot), ``"N"`` (Gaussian read), ``"TL"`` (Tukey-lambda read),
+        ``"P+N"`` or ``"P+TL"`` (default, the paper's).
+    row : bool
+        Add row noise (ELD); off in the paper.
+    quantize : bool
+        Round the noisy raw to integer DN (ELD); off in the paper.
+    bit_depth : int
+        Raw bit depth; ``s_bit = 2**bit_depth - 1``. The ELD calibrations are 14-bit.
+    isp : str
+        ``"gamma"`` (the paper's gamma-only ISP) or ``"unprocess"`` (Brooks et al. 2019: tone
+        curve, gamma, CCM, white balance, RGGB mosaic; noise is added per Bayer site).
+    exact_poisson_below : float
+        Electron count below which shot noise is exact Poisson (see ``functional.poisson``).
+    """
+
+    def __init__(
+        self,
+        gain_range=(0.1, 1.0),
+        ratio_range=(100.0, 300.0),
+        cameras=None,
+        noise: str = "P+TL",
+        row: bool = False,
+        quantize: bool = False,
+        bit_depth: int = 14,
+        isp: str = "gamma",
+        exact_poisson_below: float = fn.EXACT_POISSON_BELOW,
+    ):
+        self.gain_range = _check_range(gain_range, "gain_range")
+        self.ratio_range = _check_range(ratio_range, "ratio_range")
+        if self.ratio_range[0] < 1:
+            raise ValueError(f"ratio_range: expected s_n >= 1 (the image is darkened), got {ratio_range!r}")
+        if noise not in NOISE_COMPOSITIONS:
+            raise ValueError(f"noise: expected one of {NOISE_COMPOSITIONS}, got {noise!r}")
+        if isp not in ISP_MODELS:
+            raise ValueError(f"isp: expected one of {ISP_MODELS}, got {isp!r}")
+        self.white_level = gamma_isp.white_level(bit_depth)
+        profiles = [resolve_camera(c) for c in (list_cameras() if cameras is None else cameras)]
+        for p in profiles:
+            if p.bit_depth != bit_depth:
+                raise ValueError(
+                    f"cameras: profile {p.name!r} is calibrated for {p.bit_depth}-bit raw, but bit_depth={bit_depth}"
+                )
+        self.profiles = ProfileTable(profiles)
+        self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
+        self.bit_depth, self.isp = int(bit_depth), isp
+        self.exact_poisson_below = float(exact_poisson_below)
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """Names of the configured camera profiles, in ``camera_index`` order."""
+        return tuple(p.name for p in self.profiles.profiles)
+
+    def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> ImagingNoiseParams:
+        """Draw per-sample parameters (on CPU) in a fixed order from ``generator``."""
+        b = batch_size_of(batch_shape)
+        ratio = torch.empty(b).uniform_(*self.ratio_range, generator=generator)
+        log_lo, log_hi = math.log(self.gain_range[0]), math.log(self.gain_range[1])
+        gain = torch.exp(torch.empty(b, dtype=torch.float64).uniform_(log_lo, log_hi, generator=generator))
+        camera_index = torch.randint(len(self.profiles), (b,), generator=generator)
+        draw = self.profiles.sample(camera_index, gain, generator)
+        isp = unprocessing.sample_unprocess_params(b, generator) if self.isp == "unprocess" else None
+        return ImagingNoiseParams(
+            ratio=ratio,
+            gain=gain.float(),
+            camera_index=camera_index,
+            gaussian_scale=draw.gaussian_scale,
+            tukey_scale=draw.tukey_scale,
+            tukey_lambda=draw.tukey_lambda,
+            row_scale=draw.row_scale,
+            noise_seed=draw_seeds(b, generator),
+            isp=isp,
+        )
+
+    def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
+        if self.isp == "unprocess":
+            if params.isp is None:
+                raise ValueError("params.isp: expected unprocessing parameters for isp='unprocess', got None")
+            linear = unprocessing.unprocess(image, params.isp)
+            raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
+        else:
+            raw = gamma_isp.rgb_to_dark_raw(image, params.ratio, self.bit_depth)
+        noisy = self.add_noise(raw, params)
+        if self.isp == "unprocess":
+            linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
+            return unprocessing.process(linear, params.isp, image.shape[-2:])
+        return gamma_isp.dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
+
+    def add_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
+        """The configured noise on a raw frame in DN, shape ``(B, C, H, W)``; deterministic given params.
+
+        Each sample's noise comes from its own generator seeded by ``params.noise_seed``, drawn in
+        the fixed order shot, read, row.
+        """
+        generators = generators_from_seeds(params.noise_seed, raw_dn.device)
+        noisy = raw_dn
+        if self.noise.startswith("P"):
+            noisy = fn.shot_noise(raw_dn, params.gain, generators, self.exact_poisson_below)
+        if self.noise.endswith("+N") or self.noise == "N":
+            noisy = noisy + fn.read_noise(raw_dn, params.gaussian_scale, None, generators)
+        elif self.noise.endswith("TL"):
+            noisy = noisy + fn.read_noise(raw_dn, params.tukey_scale, params.tukey_lambda, generators)
+        if self.row:
+            noisy = noisy + fn.row_noise(raw_dn, params.row_scale, generators)
+        if self.quantize:
+            noisy = fn.quantize(noisy)
+        return noisy
+
+    def __repr__(self) -> str:
+        return (
+            f"ImagingNoise(gain_range={self.gain_range}, ratio_range={self.ratio_range}, "
+            f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
+            f"bit_depth={self.bit_depth}, isp={self.isp!r})"
+        )
