@@ -39,6 +39,7 @@ import torch.nn.functional as F
 
 from ..params import Params
 from .._checks import check_finite, check_image, check_tensor
+from .color import safe_pow
 
 __all__ = [
     "XYZ_TO_CAM_MATRICES",
@@ -289,7 +290,7 @@ def gamma_compression(x: torch.Tensor, gamma: float = _GAMMA) -> torch.Tensor:
 
     Brooks et al. 2019, Sec. 3 "Gamma Compression". Any shape; values >= 0 expected.
     """
-    return _up(x).clamp(min=_EPS).pow(1.0 / gamma).to(x.dtype)
+    return safe_pow(_up(x), 1.0 / gamma, _EPS).to(x.dtype)
 
 
 def gamma_expansion(x: torch.Tensor, gamma: float = _GAMMA) -> torch.Tensor:
@@ -297,7 +298,7 @@ def gamma_expansion(x: torch.Tensor, gamma: float = _GAMMA) -> torch.Tensor:
 
     Brooks et al. 2019, Sec. 3 "Gamma Compression" (inverted). Any shape; values >= 0 expected.
     """
-    return _up(x).clamp(min=_EPS).pow(gamma).to(x.dtype)
+    return safe_pow(_up(x), gamma, _EPS).to(x.dtype)
 
 
 def apply_ccm(image: torch.Tensor, ccm: torch.Tensor) -> torch.Tensor:
@@ -314,9 +315,10 @@ def apply_ccm(image: torch.Tensor, ccm: torch.Tensor) -> torch.Tensor:
             f"ccm: expected shape (3, 3) or ({image.shape[0]}, 3, 3), got {tuple(ccm.shape)}"
         )
     x = _up(image)
-    b, _, h, w = x.shape
-    m = ccm.to(device=x.device, dtype=x.dtype).expand(b, 3, 3)
-    return torch.matmul(m, x.reshape(b, 3, h * w)).reshape(b, 3, h, w).to(image.dtype)
+    m = ccm.to(device=x.device, dtype=x.dtype).expand(x.shape[0], 3, 3)[..., None, None]
+    # explicit multiply-adds, not a batched matmul: bit-identical whatever the batch size
+    out = m[:, :, 0] * x[:, 0:1] + m[:, :, 1] * x[:, 1:2] + m[:, :, 2] * x[:, 2:3]
+    return out.to(image.dtype)
 
 
 def _inverse_gains(red_gain, blue_gain, brightness_gain, like: torch.Tensor) -> torch.Tensor:
@@ -356,7 +358,7 @@ def safe_invert_gains(
         _check_gain(g, name, b)
     x = _up(image)
     g = _inverse_gains(red_gain, blue_gain, brightness_gain, x)
-    gray = x.mean(dim=1, keepdim=True)
+    gray = (x[:, 0:1] + x[:, 1:2] + x[:, 2:3]) / 3  # explicit: batch-size independent bits
     mask = ((gray - threshold).clamp(min=0.0) / (1.0 - threshold)).square()
     safe = torch.maximum(mask + (1.0 - mask) * g, g)
     return (x * safe).to(image.dtype)

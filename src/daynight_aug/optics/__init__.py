@@ -20,6 +20,7 @@ from .aperture import (
     add_scratches,
     circular_aperture,
     defocus_phase,
+    haze_phase,
     polygon_aperture,
     random_pupil,
 )
@@ -42,6 +43,7 @@ __all__ = [
     "circular_aperture",
     "defocus_phase",
     "gaussian_responses",
+    "haze_phase",
     "planck",
     "polygon_aperture",
     "psf",

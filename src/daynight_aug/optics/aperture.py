@@ -29,6 +29,7 @@ __all__ = [
     "add_scratches",
     "circular_aperture",
     "defocus_phase",
+    "haze_phase",
     "polygon_aperture",
     "random_pupil",
 ]
@@ -403,6 +404,57 @@ def add_scratches(
     return a
 
 
+def haze_phase(
+    n: int,
+    rng: np.random.Generator,
+    rms_waves: float = 0.03,
+    correlation_px: float = 3.0,
+) -> np.ndarray:
+    """Random phase screen of a hazy / micro-rough lens surface, in waves.
+
+    Not part of Wu et al. (2021): a small extension that gives the smooth glare halo around a
+    light. A Gaussian random field with an exponential autocorrelation of length
+    ``correlation_px`` (power spectrum ``(1 + (2 pi L f)^2)^(-3/2)``, the usual model of polished
+    surfaces), periodic on the grid, scaled to ``rms_waves`` RMS.
+
+    For small RMS the scattered fraction of the light is about ``(2 pi rms_waves)^2`` (3.5 % at
+    0.03 waves) and it lands in a halo with the phase's power spectrum as profile,
+    ``(1 + (k / k0)^2)^(-3/2)`` with ``k0 = n / (2 pi L)`` PSF pixels: a glow with a power-law
+    (``k^-3``) tail. Being a phase in waves at the reference wavelength, it scatters
+    ``(lambda_ref / lambda)^2`` times more at shorter wavelengths.
+
+    Parameters
+    ----------
+    n : int
+        Grid size in pupil pixels.
+    rng : numpy.random.Generator
+        Source of randomness.
+    rms_waves : float, default 0.03
+        Root-mean-square phase over the grid, in waves at the reference wavelength (>= 0).
+    correlation_px : float, default 3
+        Correlation length ``L`` in pupil pixels (> 0); a shorter length gives a wider halo.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, n)`` float64 phase in waves with zero mean; add it to :func:`defocus_phase`.
+    """
+    n = _check_n(n)
+    rng = _check_rng(rng)
+    rms = float(rms_waves)
+    if not np.isfinite(rms) or rms < 0:
+        raise ValueError(f"rms_waves: expected a finite value >= 0, got {rms_waves}")
+    corr = _check_positive(correlation_px, "correlation_px")
+    f = np.fft.fftfreq(n)
+    f2 = f[:, None] ** 2 + np.fft.rfftfreq(n)[None, :] ** 2
+    amp = (1.0 + (2.0 * np.pi * corr) ** 2 * f2) ** -0.75
+    amp[0, 0] = 0.0
+    spec = np.fft.rfft2(rng.standard_normal((n, n))) * amp
+    screen = np.fft.irfft2(spec, s=(n, n))
+    std = screen.std()
+    return screen * (rms / std) if std > 0 else screen
+
+
 # --------------------------------------------------------------------------------------------------
 # random pupil
 
@@ -432,8 +484,10 @@ def random_pupil(
     scratch_width_range: tuple[float, float] = (0.5, 1.5),
     scratch_opacity_range: tuple[float, float] = (0.3, 0.9),
     defocus_std: float = 1.0,
+    haze_rms_range: tuple[float, float] = (0.0, 0.04),
+    haze_correlation_range: tuple[float, float] = (0.01, 0.05),
 ) -> Pupil:
-    """Draw a dirty lens pupil: iris shape, dust, scratches and defocus (Wu et al. 2021 style).
+    """Draw a dirty lens pupil: iris, dust, scratches, defocus (Wu et al. 2021 style) and haze.
 
     Parameters
     ----------
@@ -466,6 +520,11 @@ def random_pupil(
         Wu et al. use a wider spread (std ~5 waves) for their PSF bank; at that setting the
         defocus disc spans ~33 Airy radii, large next to a light source's saturated core, so
         the default here is narrower. Pass ``defocus_std=5`` for the reference's spread.
+    haze_rms_range : (float, float), default (0, 0.04)
+        RMS in waves of a :func:`haze_phase` screen (glare halo), drawn uniformly; ``(0, 0)``
+        turns the haze off and gives the pure Wu et al. pupil.
+    haze_correlation_range : (float, float), default (0.01, 0.05)
+        Haze correlation length as fractions of ``radius``, drawn log-uniformly.
 
     Returns
     -------
@@ -495,6 +554,12 @@ def random_pupil(
     )
     waves = float(rng.normal(0.0, float(defocus_std))) if defocus_std > 0 else 0.0
     phase = defocus_phase(n, radius, waves)
+    h_lo, h_hi = _check_range(haze_rms_range, "haze_rms_range")
+    c_lo, c_hi = _check_range(haze_correlation_range, "haze_correlation_range", lo_min=1e-6)
+    haze_rms = float(rng.uniform(h_lo, h_hi))
+    haze_corr = float(np.exp(rng.uniform(np.log(c_lo * radius), np.log(c_hi * radius))))
+    if haze_rms > 0:
+        phase = phase + haze_phase(n, rng, haze_rms, haze_corr)
     params = {
         "n": n,
         "radius": float(radius),
@@ -504,5 +569,7 @@ def random_pupil(
         "dust_count": int(dust_count),
         "scratch_count": int(scratch_count),
         "defocus_waves": waves,
+        "haze_rms_waves": haze_rms,
+        "haze_correlation_px": haze_corr,
     }
     return Pupil(amp, phase, params)

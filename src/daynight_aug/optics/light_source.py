@@ -122,7 +122,7 @@ def render_light_source(
     size: int = 512,
     *,
     grid: int | None = None,
-    wavelengths: int | np.ndarray = 25,
+    wavelengths: int | np.ndarray = 37,
     cct_kelvin: float | None = None,
     pupil: Pupil | None = None,
     source_radius: float | None = None,

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import fft as _fft
-from scipy import ndimage
+from scipy import ndimage, sparse
 
 __all__ = ["psf", "pupil_field", "spectral_psf"]
 
@@ -63,18 +63,37 @@ def _support_extent(amp: np.ndarray) -> float:
     return float(max(c - rows[0], rows[-1] - c, c - cols[0], cols[-1] - c)) + 1.0
 
 
-def _zoom_box(arr: np.ndarray, origin: int, n: int, z: float, box: tuple[int, int], mode: str):
-    """Bilinear zoom by ``z`` about the centre ``(n-1)/2`` of an ``n`` grid, rows/cols ``box``.
+def _zoom_matrix(origin: int, size: int, n: int, z: float, box: tuple[int, int], clamp: bool):
+    """Sparse ``(len(box), size)`` matrix of 1-D linear interpolation weights for a zoom.
 
-    ``arr`` is the square crop of the grid starting at row/column ``origin``.
+    Output sample ``i`` (global index ``box[0] + i``) reads the input at global coordinate
+    ``c + (i_global - c) / z`` with ``c = (n - 1) / 2``; the input holds global samples
+    ``origin .. origin + size - 1``. Outside them the input is 0 (``clamp=False``) or its edge
+    value (``clamp=True``).
     """
     c = (n - 1) / 2.0
-    lo, hi = box
-    off = c + (lo - c) / z - origin
-    return ndimage.affine_transform(
-        arr, (1.0 / z, 1.0 / z), offset=(off, off), output_shape=(hi - lo, hi - lo),
-        order=1, mode=mode, cval=0.0, prefilter=False,
-    )
+    out = np.arange(box[0], box[1], dtype=np.float64)
+    src = c + (out - c) / z - origin
+    if clamp:
+        src = np.clip(src, 0.0, size - 1.0)
+    i0 = np.floor(src).astype(np.int64)
+    f = src - i0
+    rows = np.arange(out.size)
+    cols = np.concatenate([i0, i0 + 1])
+    vals = np.concatenate([1.0 - f, f])
+    rr = np.concatenate([rows, rows])
+    keep = (cols >= 0) & (cols < size) & (vals != 0.0)
+    return sparse.csr_matrix((vals[keep], (rr[keep], cols[keep])), shape=(out.size, size))
+
+
+def _zoom_box(arr: np.ndarray, origin: int, n: int, z: float, box: tuple[int, int], clamp: bool):
+    """Bilinear zoom by ``z`` about the centre ``(n-1)/2`` of an ``n`` grid, rows/cols ``box``.
+
+    ``arr`` is the square crop of the grid starting at row/column ``origin``. Separable: two
+    sparse products with the 1-D interpolation matrix (much faster than a 2-D resampler).
+    """
+    w = _zoom_matrix(origin, arr.shape[0], n, z, box, clamp)
+    return np.asarray((w @ (w @ arr).T).T)
 
 
 def pupil_field(
@@ -147,9 +166,9 @@ def _field(amp, phase, wavelength_nm, ref_wavelength_nm, extent, antialias, sing
         if antialias and z < 1.0:
             # Gaussian pre-filter so features thinner than the new pitch keep their area.
             src = ndimage.gaussian_filter(src, 0.5 * np.sqrt(1.0 / (z * z) - 1.0), mode="constant")
-        a_box = np.clip(_zoom_box(src, o, n, z, box, "constant"), 0.0, None)
+        a_box = np.clip(_zoom_box(src, o, n, z, box, clamp=False), 0.0, None)
         if phase is not None:
-            p_box = _zoom_box(phase[o : n - o, o : n - o], o, n, z, box, "nearest")
+            p_box = _zoom_box(phase[o : n - o, o : n - o], o, n, z, box, clamp=True)
         else:
             p_box = None
     field = np.zeros((n, n), dtype=np.complex64 if single else np.complex128)

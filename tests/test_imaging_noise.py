@@ -1,0 +1,185 @@
+"""ImagingNoise: parameters, determinism, batch consistency, dtypes, physics and errors."""
+
+import json
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from daynight_aug import ImagingNoise, ImagingNoiseParams
+from daynight_aug.functional import dark_raw_to_rgb, rgb_to_dark_raw
+
+
+def gen(seed):
+    return torch.Generator().manual_seed(seed)
+
+
+def image(b=2, h=24, w=40, seed=0):
+    return torch.rand(b, 3, h, w, generator=gen(seed))
+
+
+def test_sampled_params_follow_the_paper_ranges():
+    t = ImagingNoise()
+    p = t.sample_params(20_000, gen(1))
+    assert p.ratio.min() >= 100 and p.ratio.max() <= 300
+    assert p.gain.min() >= 0.1 and p.gain.max() <= 1.0
+    # log K ~ U(log 0.1, log 1): mean of log K is the midpoint, std (b - a) / sqrt(12)
+    log_k = torch.log(p.gain.double())
+    sd = math.log(10) / math.sqrt(12)
+    assert abs(log_k.mean().item() - math.log(0.1) / 2) < 5 * sd / math.sqrt(20_000)
+    counts = torch.bincount(p.camera_index, minlength=5).double() / 20_000
+    assert torch.all((counts - 0.2).abs() < 5 * math.sqrt(0.2 * 0.8 / 20_000))
+    assert p.noise_seed.dtype == torch.int64 and p.noise_seed.unique().numel() == 20_000
+
+
+def test_same_params_give_bit_identical_output_and_input_is_untouched():
+    t = ImagingNoise(row=True, quantize=True)
+    x = image()
+    before = x.clone()
+    p = t.sample_params(2, gen(2))
+    a, b = t.apply(x, p), t.apply(x, p)
+    assert torch.equal(a, b)
+    assert torch.equal(x, before)
+    assert not torch.equal(a, x)
+
+
+def test_call_with_seeded_generator_is_reproducible():
+    t = ImagingNoise()
+    x = image()
+    assert torch.equal(t(x, generator=gen(3)), t(x, generator=gen(3)))
+    assert not torch.equal(t(x, generator=gen(3)), t(x, generator=gen(4)))
+
+
+@pytest.mark.parametrize("isp", ["gamma", "unprocess"])
+def test_batch_equals_samples_one_by_one(isp):
+    t = ImagingNoise(row=True, quantize=True, isp=isp)
+    x = image(b=3, h=19, w=33)  # odd sizes for the Bayer path
+    out, p = t(x, generator=gen(5), return_params=True)
+    for i in range(3):
+        single = t.apply(x[i : i + 1], p.select(i))
+        assert torch.equal(out[i : i + 1], single)
+    # unbatched input uses the same record
+    assert torch.equal(t.apply(x[1], p.select(1)), out[1])
+
+
+def test_params_round_trip_through_json_replays_exactly():
+    t = ImagingNoise(isp="unprocess")
+    x = image()
+    out, p = t(x, generator=gen(6), return_params=True)
+    q = ImagingNoiseParams.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert torch.equal(t.apply(x, q), out)
+    assert q.noise_seed.dtype == torch.int64 and torch.equal(q.noise_seed, p.noise_seed)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.float64])
+def test_dtype_in_equals_dtype_out(dtype):
+    t = ImagingNoise()
+    out = t(image().to(dtype), generator=gen(7))
+    assert out.dtype == dtype
+    assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    noise=st.sampled_from(["P", "N", "TL", "P+N", "P+TL"]),
+    row=st.booleans(),
+    quantize=st.booleans(),
+    h=st.integers(1, 9),
+    w=st.integers(1, 9),
+    seed=st.integers(0, 2**31),
+    isp=st.sampled_from(["gamma", "unprocess"]),
+)
+def test_output_always_finite_and_in_unit_range(noise, row, quantize, h, w, seed, isp):
+    t = ImagingNoise(noise=noise, row=row, quantize=quantize, isp=isp)
+    x = torch.rand(2, 3, h, w, generator=gen(seed))
+    x[0, :, 0, 0] = 0.0  # black and white pixels
+    x[1, :, 0, 0] = 1.0
+    out = t(x, generator=gen(seed))
+    assert out.shape == x.shape
+    assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+
+
+def test_gamma_isp_round_trip_without_noise():
+    x = image()
+    ratio = torch.tensor([100.0, 250.0])
+    raw = rgb_to_dark_raw(x, ratio)
+    assert raw.max() <= 16383 / 100 + 1e-3
+    assert torch.allclose(dark_raw_to_rgb(raw, ratio), x, atol=3e-4)  # the 1e-8 power floor
+
+
+def test_noise_level_follows_the_photon_transfer_law_in_the_image():
+    """Mid-grey flat image, P only: the raw-domain variance of the output is K * R."""
+    t = ImagingNoise(noise="P", gain_range=(0.5, 0.5), ratio_range=(200, 200), cameras=["SonyA7S2"])
+    x = torch.full((1, 3, 256, 256), 0.5)
+    out = t(x, generator=gen(8))
+    raw_out = rgb_to_dark_raw(out, 200.0).double()
+    r = rgb_to_dark_raw(x, 200.0).double()[0, 0, 0, 0].item()
+    n = raw_out.numel()
+    assert abs(raw_out.mean().item() - r) < 5 * math.sqrt(0.5 * r / n)
+    assert abs(raw_out.var().item() - 0.5 * r) < 5 * math.sqrt((0.5**3 * r + 2 * (0.5 * r) ** 2) / n)
+
+
+def test_compositions_differ_as_expected():
+    x = torch.full((1, 3, 64, 64), 0.3)
+    outs = {n: ImagingNoise(noise=n, cameras=["NikonD850"])(x, generator=gen(9)) for n in ["P", "N", "TL", "P+TL"]}
+    # shot-only output of a constant image takes only values of integer electron counts
+    p = ImagingNoise(noise="P", cameras=["NikonD850"]).sample_params(1, gen(9))
+    electrons = rgb_to_dark_raw(outs["P"], p.ratio) / p.gain
+    assert torch.allclose(electrons, electrons.round(), atol=2e-2)
+    assert outs["P+TL"].std() > outs["TL"].std() * 0.99
+    assert len({o.std().item() for o in outs.values()}) == 4
+
+
+def test_row_noise_adds_row_structure():
+    x = torch.full((1, 3, 128, 128), 0.4)
+    t = ImagingNoise(noise="N", row=True, gain_range=(1.0, 1.0), cameras=["SonyA7S2"])
+    out = t(x, generator=gen(10))
+    row_means = out[0].mean(-1)
+    plain = ImagingNoise(noise="N", gain_range=(1.0, 1.0), cameras=["SonyA7S2"])(x, generator=gen(10))
+    assert row_means.var() > plain[0].mean(-1).var()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_matches_shape_dtype_and_range():
+    t = ImagingNoise(isp="unprocess", row=True)
+    x = image().cuda()
+    out, p = t(x, generator=gen(11), return_params=True)
+    assert out.device.type == "cuda" and out.dtype == x.dtype
+    assert torch.equal(out, t.apply(x, p))
+    assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+
+
+@pytest.mark.parametrize(
+    "bad, error, message",
+    [
+        (torch.rand(2, 4, 8, 8), ValueError, "image: expected 3 colour channels"),
+        (torch.rand(8, 8), ValueError, r"image: expected shape \(3, H, W\) or \(B, 3, H, W\)"),
+        (torch.full((1, 3, 4, 4), float("nan")), ValueError, "image: expected finite values"),
+        (torch.full((1, 3, 4, 4), 1.5), ValueError, r"image: expected values in \[0, 1\]"),
+        (torch.zeros(1, 3, 4, 4, dtype=torch.uint8), TypeError, "image: expected a floating-point tensor"),
+        ([[0.5]], TypeError, "image: expected a torch.Tensor"),
+    ],
+)
+def test_bad_images_fail_with_named_errors(bad, error, message):
+    with pytest.raises(error, match=message):
+        ImagingNoise()(bad)
+
+
+def test_bad_configuration_and_params():
+    with pytest.raises(ValueError, match="noise: expected one of"):
+        ImagingNoise(noise="P+X")
+    with pytest.raises(ValueError, match="gain_range"):
+        ImagingNoise(gain_range=(1.0, 0.1))
+    with pytest.raises(ValueError, match="ratio_range"):
+        ImagingNoise(ratio_range=(0.5, 2))
+    with pytest.raises(ValueError, match="unknown camera"):
+        ImagingNoise(cameras=["Leica"])
+    with pytest.raises(ValueError, match="isp: expected one of"):
+        ImagingNoise(isp="full")
+    with pytest.raises(ValueError, match="bit_depth"):
+        ImagingNoise(bit_depth=12)  # the ELD calibrations are 14-bit
+    t = ImagingNoise()
+    with pytest.raises(ValueError, match="params: expected a record of 3 samples"):
+        t.apply(image(b=3), t.sample_params(2))
