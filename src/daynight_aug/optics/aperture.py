@@ -484,7 +484,7 @@ def random_pupil(
     scratch_width_range: tuple[float, float] = (0.5, 1.5),
     scratch_opacity_range: tuple[float, float] = (0.3, 0.9),
     defocus_std: float = 1.0,
-    haze_rms_range: tuple[float, float] = (0.0, 0.04),
+    haze_rms_range: tuple[float, float] = (0.01, 0.06),
     haze_correlation_range: tuple[float, float] = (0.01, 0.05),
 ) -> Pupil:
     """Draw a dirty lens pupil: iris, dust, scratches, defocus (Wu et al. 2021 style) and haze.
@@ -520,9 +520,9 @@ def random_pupil(
         Wu et al. use a wider spread (std ~5 waves) for their PSF bank; at that setting the
         defocus disc spans ~33 Airy radii, large next to a light source's saturated core, so
         the default here is narrower. Pass ``defocus_std=5`` for the reference's spread.
-    haze_rms_range : (float, float), default (0, 0.04)
-        RMS in waves of a :func:`haze_phase` screen (glare halo), drawn uniformly; ``(0, 0)``
-        turns the haze off and gives the pure Wu et al. pupil.
+    haze_rms_range : (float, float), default (0.01, 0.06)
+        RMS in waves of a :func:`haze_phase` screen (the glare halo: 0.4-13 % of the light
+        scattered), drawn uniformly; ``(0, 0)`` turns the haze off (the pure Wu et al. pupil).
     haze_correlation_range : (float, float), default (0.01, 0.05)
         Haze correlation length as fractions of ``radius``, drawn log-uniformly.
 

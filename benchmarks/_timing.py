@@ -1,0 +1,53 @@
+"""Shared timing helpers for the benchmark scripts (not part of the library)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+
+import cv2
+import torch
+
+
+def set_threads(n: int) -> None:
+    """Limit torch, OpenCV (Albumentations' backend) and BLAS to ``n`` threads."""
+    torch.set_num_threads(n)
+    cv2.setNumThreads(n)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(n)
+    except ImportError:
+        pass
+
+
+def images_per_second(fn, images_per_call: int = 1, min_seconds: float = 1.0, repeats: int = 5) -> float:
+    """Median throughput of ``fn()`` over ``repeats`` rounds of at least ``min_seconds / repeats``."""
+    fn()  # warm-up: caches, tables, allocator
+    rates = []
+    for _ in range(repeats):
+        calls, start = 0, time.perf_counter()
+        while True:
+            fn()
+            calls += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_seconds / repeats:
+                break
+        rates.append(calls * images_per_call / elapsed)
+    return statistics.median(rates)
+
+
+def machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, OpenCV {cv2.__version__}"
+
+
+def print_table(title: str, rows: list[tuple[str, float]], reference: dict[str, float]) -> None:
+    """Rows of (name, images/s) with ratios against the named reference rows."""
+    print(f"\n{title}")
+    header = f"  {'transform':44s} {'img/s':>9s}" + "".join(f" {'x ' + k:>14s}" for k in reference)
+    print(header)
+    for name, rate in rows:
+        ratios = "".join(f" {rate / ref:14.2f}" for ref in reference.values())
+        print(f"  {name:44s} {rate:9.1f}{ratios}")

@@ -1,0 +1,58 @@
+"""Throughput of ImagingNoise (P+TL) beside Albumentations' noise transforms, same run.
+
+    python benchmarks/bench_noise.py [--seconds 1.0]
+
+Prints images/second at 768x256 (the paper's training size) and 1242x375 (KITTI), with 1 and 2
+threads, and the ratio of each row to Albumentations ShotNoise and ISONoise. ImagingNoise runs on
+float32 (3, H, W) tensors, Albumentations on uint8 HWC arrays (what each is normally fed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+import torch
+
+from _timing import images_per_second, machine, print_table, set_threads
+
+from daynight_aug import ImagingNoise
+
+SIZES = [(256, 768), (375, 1242)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    import albumentations as A
+
+    print(f"machine: {machine()}, albumentations {A.__version__}")
+    rng = np.random.default_rng(0)
+    for h, w in SIZES:
+        uint8 = (rng.random((h, w, 3)) * 255).astype(np.uint8)
+        tensor = torch.from_numpy(uint8.transpose(2, 0, 1).astype(np.float32) / 255)
+        for threads in (1, 2):
+            set_threads(threads)
+            ours = {
+                "daynight_aug ImagingNoise P+TL (float32)": ImagingNoise(),
+                "daynight_aug ImagingNoise P+TL+row+quant": ImagingNoise(row=True, quantize=True),
+                "daynight_aug ImagingNoise P+TL unprocess ISP": ImagingNoise(isp="unprocess"),
+            }
+            theirs = {
+                "albumentations ShotNoise (uint8)": A.ShotNoise(p=1.0),
+                "albumentations ISONoise (uint8)": A.ISONoise(p=1.0),
+                "albumentations GaussNoise (uint8)": A.GaussNoise(p=1.0),
+            }
+            g = torch.Generator().manual_seed(0)
+            rows = [(n, images_per_second(lambda t=t: t(tensor, generator=g), min_seconds=args.seconds)) for n, t in ours.items()]
+            rows += [(n, images_per_second(lambda t=t: t(image=uint8), min_seconds=args.seconds)) for n, t in theirs.items()]
+            rates = dict(rows)
+            reference = {"ShotNoise": rates["albumentations ShotNoise (uint8)"], "ISONoise": rates["albumentations ISONoise (uint8)"]}
+            print_table(f"{w}x{h}, {threads} thread(s)", rows, reference)
+
+
+if __name__ == "__main__":
+    main()

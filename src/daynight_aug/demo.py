@@ -1,0 +1,59 @@
+"""``daynight-aug demo``: a labelled contact sheet of night renderings of one photo."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from .io import to_uint8
+from .transforms import ImagingNoise
+
+
+@dataclass(frozen=True)
+class Panel:
+    label: str
+    image: torch.Tensor  # (3, H, W) sRGB in [0, 1]
+
+
+# (camera, system gain K in DN/e-, light ratio s_n): from clean-ish to the paper's harshest corner
+NOISE_SETTINGS = [
+    ("SonyA7S2", 0.1, 100.0),
+    ("NikonD850", 0.3, 200.0),
+    ("CanonEOS5D4", 0.6, 150.0),
+    ("CanonEOS70D", 1.0, 250.0),
+    ("CanonEOS700D", 1.0, 300.0),
+]
+
+
+def noise_panels(image: torch.Tensor, seed: int) -> list[Panel]:
+    """ImagingNoise (P+TL, paper defaults) at fixed cameras, gains and ratios."""
+    panels = []
+    for i, (camera, gain, ratio) in enumerate(NOISE_SETTINGS):
+        ing = ImagingNoise(gain_range=(gain, gain), ratio_range=(ratio, ratio), cameras=[camera])
+        out = ing(image, generator=torch.Generator().manual_seed(seed + i))
+        panels.append(Panel(f"ING {camera} K={gain:g} s_n={ratio:g}", out))
+    return panels
+
+
+def build_panels(image: torch.Tensor, seed: int = 0) -> list[Panel]:
+    """The demo's panels: the input, then night renderings."""
+    return [Panel("input (day)", image), *noise_panels(image, seed)]
+
+
+def contact_sheet(panels: list[Panel], columns: int = 3, width: int = 480) -> np.ndarray:
+    """Tile panels (each resized to ``width`` px wide) with a label bar; HWC uint8 RGB."""
+    tiles = []
+    for panel in panels:
+        rgb = to_uint8(panel.image)
+        h = round(rgb.shape[0] * width / rgb.shape[1])
+        rgb = cv2.resize(rgb, (width, h), interpolation=cv2.INTER_AREA)
+        bar = np.full((26, width, 3), 24, np.uint8)
+        cv2.putText(bar, panel.label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (240, 240, 240), 1, cv2.LINE_AA)
+        tiles.append(np.vstack([bar, rgb]))
+    blank = np.zeros_like(tiles[0])
+    tiles += [blank] * (-len(tiles) % columns)
+    rows = [np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
+    return np.vstack(rows)

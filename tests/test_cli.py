@@ -1,0 +1,57 @@
+"""The console script and image I/O."""
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from daynight_aug.cli import main
+from daynight_aug.io import default_photo, load_image, save_image, to_tensor, to_uint8
+
+
+def test_demo_on_the_default_photo_writes_a_labelled_sheet(tmp_path, capsys):
+    out = tmp_path / "sheet.png"
+    assert main(["demo", "--out", str(out), "--seed", "3"]) == 0
+    sheet = cv2.imread(str(out))
+    assert sheet is not None and sheet.shape == (2 * (26 + 324), 3 * 480, 3)
+    assert str(out) in capsys.readouterr().out
+    # panels differ from the input panel (noise was added) and between seeds
+    first, second = sheet[26:350, :480].astype(int), sheet[26:350, 480:960].astype(int)
+    assert np.abs(first - second).mean() > 2
+
+
+def test_demo_on_a_user_image(tmp_path):
+    photo = tmp_path / "day.png"
+    save_image(photo, (np.random.default_rng(0).random((40, 60, 3)) * 255).astype(np.uint8))
+    out = tmp_path / "night.png"
+    assert main(["demo", str(photo), "--out", str(out)]) == 0
+    assert cv2.imread(str(out)) is not None
+
+
+def test_demo_reports_an_unreadable_image(tmp_path, capsys):
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"not an image")
+    assert main(["demo", str(bad), "--out", str(tmp_path / "x.png")]) == 2
+    assert "cannot read an image" in capsys.readouterr().err
+
+
+def test_console_script_entry_point_runs():
+    done = subprocess.run([sys.executable, "-m", "daynight_aug.cli", "--version"], capture_output=True, text=True)
+    assert done.returncode == 0 and "daynight-aug" in done.stdout
+
+
+def test_io_round_trip_and_default_photo(tmp_path):
+    rgb = (np.random.default_rng(1).random((7, 9, 3)) * 255).astype(np.uint8)
+    tensor = to_tensor(rgb)
+    assert tensor.shape == (3, 7, 9) and tensor.dtype == torch.float32
+    assert np.array_equal(to_uint8(tensor), rgb)
+    path = save_image(tmp_path / "a" / "b.png", rgb)
+    assert np.array_equal(to_uint8(load_image(path)), rgb)
+    assert not list((tmp_path / "a").glob("*.tmp"))  # atomic write left no temporary file
+    photo = default_photo()
+    assert photo.shape == (3, 500, 741) and 0 <= photo.min() and photo.max() <= 1
+    with pytest.raises(ValueError, match=r"expected an \(H, W, 3\) array"):
+        to_tensor(rgb[..., 0])
