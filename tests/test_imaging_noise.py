@@ -101,12 +101,15 @@ def test_output_always_finite_and_in_unit_range(noise, row, quantize, h, w, seed
     assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
 
 
-def test_gamma_isp_round_trip_without_noise():
-    x = image()
-    ratio = torch.tensor([100.0, 250.0])
-    raw = rgb_to_dark_raw(x, ratio)
-    assert raw.max() <= 16383 / 100 + 1e-3
-    assert torch.allclose(dark_raw_to_rgb(raw, ratio), x, atol=3e-4)  # the 1e-8 power floor
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31), ratio=st.floats(1.0, 1000.0), bit_depth=st.integers(8, 16))
+def test_gamma_isp_round_trip_without_noise(seed, ratio, bit_depth):
+    x = image(seed=seed)
+    x[0, 0, 0, :3] = torch.tensor([0.0, 1.0, 1e-6])
+    ratios = torch.tensor([ratio, 2 * ratio])
+    raw = rgb_to_dark_raw(x, ratios, bit_depth)
+    assert raw.max() <= (2**bit_depth - 1) / ratio * (1 + 1e-6)
+    assert (dark_raw_to_rgb(raw, ratios, bit_depth) - x).abs().max() < 1e-4
 
 
 def test_noise_level_follows_the_photon_transfer_law_in_the_image():

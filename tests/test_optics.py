@@ -28,6 +28,7 @@ from daynight_aug.optics import (
     random_pupil,
     render_light_source,
     spectral_psf,
+    tone_map_psf,
     wavelength_grid,
 )
 
@@ -245,6 +246,12 @@ def test_random_pupil_deterministic_and_varied():
     assert set(params) >= {"blades", "defocus_waves", "radius"}
 
 
+def test_random_pupil_without_haze_is_pure_defocus():
+    p = random_pupil(128, np.random.default_rng(2), haze_rms_range=(0.0, 0.0))
+    expected = defocus_phase(128, p.params["radius"], p.params["defocus_waves"])
+    assert np.array_equal(p.phase_waves, expected)
+
+
 # --------------------------------------------------------------------------------------------------
 # spectra
 
@@ -317,6 +324,19 @@ def test_render_light_source_contract():
     assert np.all(img[:, 256, 256] == 1.0)  # saturated core, centred
     assert img[:, :8, :8].max() < 0.05  # dark corners: a light, not a wash
     assert params["wavelengths"] == 37 and params["n"] == 768
+
+
+def test_tone_map_core_and_lit_fractions():
+    rng = np.random.default_rng(4)
+    pupil = random_pupil(256, rng)
+    wls = wavelength_grid(9)
+    rgb = spectral_psf(pupil.amplitude, pupil.phase_waves, wls, gaussian_responses(wls))
+    out = tone_map_psf(rgb, core_fraction=1e-3, lit_fraction=0.2)
+    assert out.min() >= 0 and out.max() <= 1
+    # Luminance >= 1 before clipping (core_fraction of the pixels) means some channel reached 1;
+    # a coloured fringe just outside the core can saturate one channel too.
+    assert 1e-3 <= np.mean(out.max(axis=0) >= 1.0) < 2e-3
+    assert np.mean(out.max(axis=0) > 0) == pytest.approx(0.2, rel=0.05)
 
 
 def test_render_light_source_deterministic_and_seed_dependent():

@@ -22,6 +22,8 @@ import torch
 from .color import per_sample, safe_pow
 
 G_N = 1 / 2.2
+# Floor of the powers: keeps log() finite; (1e-12)**(1/2.2) = 3.5e-6, far below an 8-bit step.
+_FLOOR = 1e-12
 
 
 def white_level(bit_depth: int) -> float:
@@ -51,7 +53,7 @@ def rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float 
         Raw values in DN, ``[0, s_bit / s_n]``, same shape and dtype as ``image``.
     """
     s_bit = white_level(bit_depth)
-    return safe_pow(image, 1.0 / g_n) * (s_bit / per_sample(ratio, image))
+    return safe_pow(image, 1.0 / g_n, _FLOOR) * (s_bit / per_sample(ratio, image))
 
 
 def dark_raw_to_rgb(raw_dn: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
@@ -59,8 +61,8 @@ def dark_raw_to_rgb(raw_dn: torch.Tensor, ratio, bit_depth: int = 14, g_n: float
 
     The digital gain ``s_n`` multiplies the whole (noisy) raw frame, as in ELD; see
     ``docs/noise.md`` for why the paper's printed ``(s_n R + K N_p + N_read) / s_bit`` is not used.
-    Values below 0 DN (read noise) clip to black; the power has a floor so its slope stays finite.
+    Values below 0 DN (read noise) clip to black; the power has a floor of 1e-12 so its log stays finite.
     """
     s_bit = white_level(bit_depth)
     linear = torch.clamp(raw_dn * (per_sample(ratio, raw_dn) / s_bit), 0.0, 1.0)
-    return torch.clamp(safe_pow(linear, g_n), 0.0, 1.0)
+    return torch.clamp(safe_pow(linear, g_n, _FLOOR), 0.0, 1.0)

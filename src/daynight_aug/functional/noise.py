@@ -29,8 +29,8 @@ EXACT_POISSON_BELOW = 64.0
 # Bracketing table of the exact Poisson sampler (see ``poisson``): lambda step and u bins.
 _TABLE_LAMBDA_STEP = 1.0 / 16.0
 _TABLE_U_BINS = 1024
-# Gauss-Legendre nodes and weights on [-1, 1] (4 points: exact for polynomials of degree 7).
-_GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(4))
+# Poisson(h) terms kept when shifting a tabulated CDF by h < 1/16: P(B >= 7) < 1e-12.
+_SHIFT_TERMS = 7
 
 
 @functools.lru_cache(maxsize=8)
@@ -42,7 +42,8 @@ def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tenso
     * ``code[j, m]``, int16: ``X(u_m, lam_j)`` when it equals ``X(u_{m+1}, lam_{j+1})`` (then every
       ``(u, lam)`` in the cell has that value, since ``X`` is non-decreasing in both), else
       ``-1 - X(u_m, lam_j)`` (negative: the cell is ambiguous, its lower bracket encoded).
-    * ``cdf[j, k] = F(k; lam_j)``, float64, for the exact finish of ambiguous cells.
+    * ``cdf[j, c] = F(c - 7; lam_j)``, float64: the CDF with ``_SHIFT_TERMS`` leading zeros, so
+      ``F(k - i)`` for ``i <= _SHIFT_TERMS`` is a plain lookup.
 
     ``F`` is scipy's Poisson CDF in float64.
     """
@@ -55,32 +56,40 @@ def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tenso
     inverse[:, -1] = k_max  # u -> 1 is never resolved by the table
     lower, upper = inverse[:-1, :-1], inverse[1:, 1:]
     code = np.where(lower == upper, lower, -1 - lower).astype(np.int16)
-    return torch.from_numpy(code).to(device), torch.from_numpy(cdf[:-1]).to(device)
+    padded = np.pad(cdf[:-1], ((0, 0), (_SHIFT_TERMS, 0)))
+    return torch.from_numpy(code).to(device), torch.from_numpy(padded).to(device)
 
 
-def _exact_poisson_finish(lam, u, row, start, cdf_table) -> torch.Tensor:
-    """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements (lam float64).
+def _exact_poisson_finish(h, u, row, start, cdf_table) -> torch.Tensor:
+    """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements.
 
-    ``F(start; lam) = F(start; lam_j) - integral_{lam_j}^{lam} P(X = start; t) dt`` (since
-    ``dF(k; t)/dt = -P(X = k; t)``), the integral by 4-point Gauss-Legendre over an interval of
-    at most 1/16 (error far below float32's resolution of ``u``); then upward steps with the pmf
-    recurrence ``P(k + 1) = P(k) * lam / (k + 1)``, several at once.
+    ``lam = lam_j + h`` with ``0 <= h < 1/16``. Poisson(lam) is Poisson(lam_j) + Poisson(h), so
+    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)`` exactly; the terms ``i >= 7`` sum to less than
+    ``h**7 / 7! < 1e-12`` and are dropped. ``F(k - i; lam_j)`` comes from the float64 table; the
+    search then steps up from ``start`` (:func:`_step_up`).
     """
-    u, k = u.double(), start.double()
-    log_factorial = torch.lgamma(k + 1.0)
-    half = (lam - row.double() * _TABLE_LAMBDA_STEP) / 2
-    nodes = torch.clamp(lam[:, None] - half[:, None] * (1 - _GL_NODES.to(lam.device)), min=1e-300)
-    unnormalised = torch.exp(k[:, None] * torch.log(nodes) - nodes) @ _GL_WEIGHTS.to(lam.device)
-    cdf = cdf_table[row, start] - half * unnormalised * torch.exp(-log_factorial)
-    pmf = torch.exp(k * torch.log(torch.clamp(lam, min=1e-300)) - lam - log_factorial)
-    return _step_up(k, pmf, cdf, lam, u)
+    h, u = h.double(), u.double()
+    flat = cdf_table.view(-1)
+    # padded column c holds F(c - 7), so F(start - i) sits at column start + 7 - i
+    first = row * cdf_table.shape[1] + start + _SHIFT_TERMS
+    weight = torch.exp(-h)  # P(0; h), then P(i; h) = P(i - 1; h) * h / i
+    cdf = weight * flat.index_select(0, first)  # F(start; lam)
+    cdf_below = weight * flat.index_select(0, first - 1)  # F(start - 1; lam)
+    for i in range(1, _SHIFT_TERMS):
+        weight = weight * h / i
+        cdf += weight * flat.index_select(0, first - i)
+        cdf_below += weight * flat.index_select(0, first - i - 1)
+    pmf = cdf - cdf_below
+    lam = row.double() * _TABLE_LAMBDA_STEP + h
+    return _step_up(start.double(), pmf, cdf, lam, u)
 
 
-def _step_up(k, pmf, cdf, lam, u, width: int = 4) -> torch.Tensor:
+def _step_up(k, pmf, cdf, lam, u, width: int = 1) -> torch.Tensor:
     """Smallest ``k' >= k`` with ``F(k') > u``, given ``pmf = P(k)`` and ``cdf = F(k)`` (float64).
 
-    Evaluates ``width`` further CDF values at once; the rare elements that need more recurse with
-    a four times wider block.
+    Tests ``width`` further values at once with ``P(k + 1) = P(k) * lam / (k + 1)``; the few
+    elements that need more (``u`` far in the upper tail of its table cell) recurse with a window
+    eight times wider, so the number of rounds stays logarithmic.
     """
     steps = k[:, None] + torch.arange(1, width + 1, device=k.device, dtype=k.dtype)
     pmf_block = pmf[:, None] * torch.cumprod(lam[:, None] / steps, dim=1)
@@ -92,7 +101,7 @@ def _step_up(k, pmf, cdf, lam, u, width: int = 4) -> torch.Tensor:
     if more.numel():
         pick = functools.partial(torch.index_select, dim=0, index=more)
         further = _step_up(
-            pick(k) + width, pick(pmf_block[:, -1]), pick(cdf_block[:, -1]), pick(lam), pick(u), width * 4
+            pick(k) + width, pick(pmf_block[:, -1]), pick(cdf_block[:, -1]), pick(lam), pick(u), width * 8
         )
         out.index_copy_(0, more, further)
     return out
@@ -106,8 +115,9 @@ def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float 
     * ``lam < exact_below``: exact in distribution, by inversion ``X = F^{-1}(U)``. The Poisson
       inverse CDF is non-decreasing in both ``U`` and ``lam``, so tabulated values at the corners
       of the cell ``[lam_j, lam_j + 1/16] x [m/1024, (m+1)/1024]`` bracket ``X``; where they agree
-      (about 9 elements in 10) the table value is exact, elsewhere an exact float64 evaluation of
-      the CDF finishes the inversion. Exact up to the float32 grid of ``U`` (steps of ``2**-24``).
+      (about 9 elements in 10) the table value is exact, elsewhere the CDF at ``lam`` is computed
+      from the tabulated CDF at ``lam_j`` (Poisson(lam) = Poisson(lam_j) + Poisson(lam - lam_j)) in
+      float64 and the inversion finishes from the lower bracket. Exact up to the float32 grid of ``U`` (steps of ``2**-24``).
     * ``lam >= exact_below``: ``lam + sqrt(lam) * Phi^{-1}(U)``, a Gaussian whose mean and
       variance are exactly the Poisson's (its skewness ``1/sqrt(lam)`` is not reproduced).
 
@@ -128,8 +138,9 @@ def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float 
     if ambiguous.numel():
         pick = functools.partial(torch.index_select, dim=0, index=ambiguous)
         start = -1 - pick(code).long()
-        lam_exact = pick(scaled).double() * _TABLE_LAMBDA_STEP
-        exact = _exact_poisson_finish(lam_exact, pick(u), pick(row).long(), start, cdf_table)
+        row_a = pick(row).long()
+        h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
+        exact = _exact_poisson_finish(h, pick(u), row_a, start, cdf_table)
         out.index_copy_(0, ambiguous, exact.float())
     if float(flat.max()) >= exact_below:
         gaussian = u.mul_(2.0).sub_(1.0).erfinv_().mul_(math.sqrt(2.0)).mul_(torch.sqrt(flat)).add_(flat)

@@ -4,11 +4,17 @@ The physics follows Wu et al. (ICCV 2021, "How to Train Neural Networks for Flar
 a light source seen through a dirty lens is the lens's point-spread function,
 ``PSF = |FFT(A exp(i 2 pi phi))|^2`` for a pupil transmission ``A`` (iris, dust, scratches) and
 phase ``phi`` (defocus), summed over wavelengths weighted by the camera's RGB responses, with the
-PSF scaled in proportion to the wavelength.
+PSF scaled in proportion to the wavelength. One addition to their pupil model: an optional
+low-amplitude random phase screen (:func:`haze_phase`, a hazy / micro-rough surface) that gives
+the smooth glare halo Flare7K light sources show; ``random_pupil(..., haze_rms_range=(0, 0))``
+turns it off.
 
-Everything here is numpy float64 and runs on the CPU: it builds a light-source bank once (see
-``daynight_aug.flares.ProceduralBank``), not per training sample. Randomness comes only from a
+Everything here is numpy (float64; the renderer uses a single-precision FFT) on the CPU: it
+builds the procedural light-source bank once, not per training sample. Randomness comes only from a
 ``numpy.random.Generator`` passed as ``rng``.
+
+Modules: :mod:`.aperture` (pupils), :mod:`.psf` (diffraction), :mod:`.spectrum` (wavelengths,
+RGB responses, Planck, CCT colours), :mod:`.light_source` (the renderer).
 
 Units: pupil lengths in pupil pixels; PSF positions in PSF pixels (angles, fixed at the reference
 wavelength); wavelengths in nm; phases in waves; temperatures in kelvin.

@@ -1,4 +1,4 @@
-"""Pupil (aperture) functions on a square grid: shapes, dust, scratches and defocus.
+"""Pupil (aperture) functions on a square grid: shapes, dust, scratches, defocus and haze.
 
 Conventions shared by every function here:
 

@@ -1,8 +1,12 @@
 """Procedural light-source images (core, glare, streaks, shimmer) from wave optics.
 
-One call draws a dirty pupil (:func:`~daynight_aug.optics.random_pupil`), a light colour
+One call draws a dirty pupil (:func:`~daynight_aug.optics.random_pupil`) and a light colour
 temperature, renders the polychromatic PSF (:func:`~daynight_aug.optics.spectral_psf`) of a small
-extended source, and maps it to a Flare7K-like light-source image.
+extended source, and maps it to a Flare7K-like light-source image (:func:`tone_map_psf`). Where
+the look comes from: the saturated core is the PSF's centre; streaks are the diffraction spikes of
+the iris edges (N for even N blades, 2N for odd N); the radial shimmer is the speckle of dust,
+scratches and haze smeared radially by the wavelength scaling; the glare halo is the light
+scattered by the haze phase screen, the dust discs and the pupil edge.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ def tone_map_psf(
 
     1. Power compression of luminance: each pixel's RGB is scaled so that its Rec. 709 luminance
        ``Y`` (relative to the peak) becomes ``Y ** compression``; hue and saturation are kept. A
-       PSF's glare and streaks sit 1e-3 - 1e-7 below its peak, where a plain exposure would lose
+       PSF's glare and streaks sit at 1e-3 to 1e-7 of its peak, where a plain exposure would lose
        them; the compression (a gamma-like curve, 0.4 by default) lifts them the way Flare7K's
        light-source images show them.
     2. Exposure: divide by the compressed-luminance quantile ``1 - core_fraction``, so that a
@@ -71,7 +75,8 @@ def tone_map_psf(
     3. Soft black level ``b``: the compressed luminance ``x`` becomes ``(x - b)^2 / x`` above ``b``
        and 0 below (zero slope at ``b``, so the tails fade out without an edge; about
        ``x - 2 b`` well above it), rescaled so that 1 stays 1. By default ``b`` is the quantile
-       ``1 - lit_fraction``: about that fraction of the pixels is non-zero, which bounds the
+       ``1 - lit_fraction`` (capped at 0.5): about that fraction of the pixels is non-zero,
+       which bounds the
        flare's extent whatever the pupil; then the periodic PSF's wrapped-around far tails are
        dark too.
     4. Saturation: each channel is clipped at 1 and the core is blended toward white in
@@ -115,26 +120,24 @@ def tone_map_psf(
         )
     if black_level is not None and not 0.0 <= black_level < 1.0:
         raise ValueError(f"black_level: expected a value in [0, 1), got {black_level}")
-    lum = np.tensordot(LUMA_709, rgb, axes=1)
-    peak = lum.max()
+    lum_abs = np.tensordot(LUMA_709, rgb, axes=1)
+    peak = lum_abs.max()
     if not peak > 0:
         raise ValueError("psf_rgb: expected some positive intensity, got all zeros")
-    tiny = 1e-300
-    lum = np.maximum(lum / peak, tiny)
-    lum_c = np.power(lum, compression)
+    lum_c = np.power(lum_abs / peak, compression)
     exposure = np.quantile(lum_c, 1.0 - core_fraction)
-    exposure = exposure if exposure > tiny else 1.0
-    lum_c /= exposure
+    lum_c /= exposure if exposure > 0 else lum_c.max()
     if black_level is None:
         black_level = float(np.quantile(lum_c, 1.0 - lit_fraction)) if lit_fraction < 1 else 0.0
         black_level = min(black_level, 0.5)
     if black_level > 0:
         over = np.maximum(lum_c - black_level, 0.0)
-        mapped = over * over / lum_c / (1.0 - black_level) ** 2
+        mapped = np.divide(over * over, lum_c, out=np.zeros_like(lum_c), where=lum_c > 0)
+        mapped /= (1.0 - black_level) ** 2
     else:
         mapped = lum_c
     # RGB gain per pixel: new luminance / old luminance (keeps chromaticity).
-    gain = mapped / (lum * peak)
+    gain = np.divide(mapped, lum_abs, out=np.zeros_like(mapped), where=lum_abs > 0)
     out = rgb * gain[None]
     white = np.clip(mapped - 1.0, 0.0, 1.0)
     np.minimum(out, 1.0, out=out)
@@ -199,8 +202,8 @@ def render_light_source(
     compression : float, default 0.4
         See :func:`tone_map_psf`.
     core_fraction : float, optional
-        Saturated fraction of the pixels; default drawn log-uniformly in [2e-4, 2e-3] (core
-        radius ~4-13 px at 512).
+        Saturated fraction of the pixels; default drawn log-uniformly in [3e-4, 3e-3] (core
+        radius ~5-16 px at 512).
     lit_fraction : float, optional
         Lit fraction of the pixels; default drawn log-uniformly in [0.15, 0.6] (flare extent).
     pupil_kwargs : dict, optional
@@ -246,7 +249,7 @@ def render_light_source(
     drawn = (
         sample_cct(rng),
         _log_uniform(rng, 0.7, 3.0),
-        _log_uniform(rng, 2e-4, 2e-3),
+        _log_uniform(rng, 3e-4, 3e-3),
         _log_uniform(rng, 0.15, 0.6),
     )
     cct = drawn[0] if cct_kelvin is None else float(cct_kelvin)

@@ -15,8 +15,19 @@ The optical path difference is the same physical length at every wavelength, so 
 ``phi`` waves at ``lambda_ref`` is ``phi * lambda_ref / lambda`` waves at ``lambda``.
 
 Zero padding is set by the grid: a pupil of diameter ``D`` pupil pixels on an ``n`` grid puts the
-Airy first zero at ``1.2197 * n / D`` PSF pixels (at ``lambda_ref``). The FFT is periodic, so PSF
-tails beyond ``n / 2`` pixels wrap around.
+Airy first zero at ``1.2197 * n / D`` PSF pixels (at ``lambda_ref``).
+
+Assumptions and limits:
+
+- Fraunhofer (far-field) diffraction, scalar waves, a thin pupil-plane mask; no lens aberrations
+  beyond the phase you pass.
+- The PSF is sampled at pixel centres (no pixel-area integration). Fringes finer than 2 pixels,
+  from pupil features more than ``n / 2`` pixels apart, alias; keep ``D <= n / 2`` where that
+  matters (the light-source renderer averages them with many wavelengths and a source disc).
+- The FFT is periodic: PSF tails beyond ``n / 2`` pixels from the centre wrap around.
+- The pupil is zoomed bilinearly; where it grows (``lambda < lambda_ref``) it must still fit the
+  grid, i.e. its support must stay within ``((n - 1) / 2) * lambda / lambda_ref`` pixels of the
+  centre (checked; a ``ValueError`` says so).
 """
 
 from __future__ import annotations
@@ -147,8 +158,8 @@ def _field(amp, phase, wavelength_nm, ref_wavelength_nm, extent, antialias, sing
     z = ref_wavelength_nm / wavelength_nm
     if z > 1.0 and extent * z > c:
         raise ValueError(
-            f"amplitude: the pupil (support reaching {extent:.1f} px from the grid centre) does not "
-            f"fit the {n}-pixel grid when magnified by {z:.3f} (= ref_wavelength_nm / "
+            f"amplitude: the pupil (support reaching {extent:.1f} px from the grid centre) does "
+            f"not fit the {n}-pixel grid when magnified by {z:.3f} (= ref_wavelength_nm / "
             f"wavelength_nm) for wavelength_nm={wavelength_nm:g}; use a larger grid or a pupil "
             f"radius below {c / z:.1f} px"
         )
@@ -268,8 +279,9 @@ def spectral_psf(
     antialias : bool, default True
         See :func:`pupil_field`.
     precision : {"double", "single"}, default "double"
-        FFT precision. "single" (complex64) is about 1.5x faster; its round-off floor is about
-        1e-14 of the peak intensity, far below the tails a light-source image shows.
+        FFT precision. "single" (complex64 field and FFT, float32 per-wavelength intensity) is
+        about 1.5x faster; it agrees with "double" to ~2e-7 of the peak, and its absolute
+        round-off floor lies far below the 1e-7 tails a light-source image shows.
 
     Returns
     -------

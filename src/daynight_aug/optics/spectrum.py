@@ -42,7 +42,9 @@ def wavelength_grid(count: int = 31, start_nm: float = 380.0, stop_nm: float = 7
         raise ValueError(f"count: expected an int >= 1, got {count}")
     start_nm, stop_nm = float(start_nm), float(stop_nm)
     if not 0 < start_nm <= stop_nm:
-        raise ValueError(f"start_nm, stop_nm: expected 0 < start <= stop, got {start_nm}, {stop_nm}")
+        raise ValueError(
+            f"start_nm, stop_nm: expected 0 < start <= stop, got {start_nm}, {stop_nm}"
+        )
     if count == 1:
         return np.array([(start_nm + stop_nm) / 2.0])
     return np.linspace(start_nm, stop_nm, count)
@@ -103,7 +105,9 @@ def planck(wavelengths_nm, temperature_k: float, *, normalize: bool = True) -> n
     wls = np.asarray(wavelengths_nm, dtype=np.float64)
     t = float(temperature_k)
     if not np.isfinite(t) or t <= 0:
-        raise ValueError(f"temperature_k: expected a positive temperature in K, got {temperature_k}")
+        raise ValueError(
+            f"temperature_k: expected a positive temperature in K, got {temperature_k}"
+        )
     if np.any(~np.isfinite(wls)) or np.any(wls <= 0):
         raise ValueError("wavelengths_nm: expected positive wavelengths in nm")
     lam = wls * 1e-9
