@@ -4,9 +4,19 @@ Implements the data-distribution compensation of Yang et al., "Self-Supervised M
 Estimation in the Dark: Towards Data Distribution Compensation" (IJCAI 2024).
 """
 
-from . import cameras, functional
-from .transforms import ImagingNoise, ImagingNoiseParams
+from . import cameras, flares, functional, optics
+from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 
 __version__ = "0.1.0"
 
-__all__ = ["ImagingNoise", "ImagingNoiseParams", "cameras", "functional", "__version__"]
+__all__ = [
+    "BrightnessPeak",
+    "BrightnessPeakParams",
+    "ImagingNoise",
+    "ImagingNoiseParams",
+    "cameras",
+    "flares",
+    "functional",
+    "optics",
+    "__version__",
+]

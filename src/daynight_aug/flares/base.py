@@ -108,7 +108,8 @@ def from_description(description) -> LightSourceBank:
     kinds = _constructors()
     if "type" not in params:
         raise ValueError(
-            f"description: expected a 'type' key (one of {sorted(kinds)}), got keys {sorted(params)}"
+            f"description: expected a 'type' key (one of {sorted(kinds)}), "
+            f"got keys {sorted(params)}"
         )
     kind = params.pop("type")
     if kind not in kinds:

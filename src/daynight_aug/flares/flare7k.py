@@ -46,14 +46,18 @@ _LUT8 = _decoding_lut(256)
 def _channel_percentiles(codes: np.ndarray, percentile: float) -> np.ndarray:
     """Per-channel percentile (``lower`` interpolation) of an ``(H, W, 3)`` integer image.
 
-    A histogram per channel (``bincount``) instead of a sort: linear time, a few ms at 1440 px.
+    From a histogram per channel instead of a sort: linear time, ~2 ms at 1440 x 1440.
     """
     n = codes.shape[0] * codes.shape[1]
     rank = int(np.floor(percentile / 100.0 * (n - 1)))  # 0-based rank in sorted order
     levels = 65536 if codes.dtype == np.uint16 else 256
     out = np.empty(3, dtype=np.int64)
     for c in range(3):
-        cumulative = np.cumsum(np.bincount(codes[..., c].ravel(), minlength=levels))
+        if n < 2**24:  # float32 bin counts are exact
+            counts = cv2.calcHist([codes], [c], None, [levels], [0, levels]).ravel()
+        else:
+            counts = np.bincount(codes[..., c].ravel(), minlength=levels)
+        cumulative = np.cumsum(counts, dtype=np.float64)
         out[c] = int(np.searchsorted(cumulative, rank, side="right"))
     return out
 
@@ -133,7 +137,9 @@ class Flare7KBank(LightSourceBank):
             )
         self.background_percentile = percentile
         if not self.root.is_dir():
-            raise FileNotFoundError(f"Flare7KBank: root folder {str(self.root)!r} not found; {_LAYOUT}")
+            raise FileNotFoundError(
+                f"Flare7KBank: root folder {str(self.root)!r} not found; {_LAYOUT}"
+            )
 
         self.skipped: list[Path] = []
         self.files: list[Path] = []
@@ -228,7 +234,8 @@ class Flare7KBank(LightSourceBank):
         """``(H, W, 3)`` uint8/uint16 codes -> background-subtracted linear light, float32."""
         lut = _LUT8 if codes.dtype == np.uint8 else _decoding_lut(65536)
         background = _channel_percentiles(codes, self.background_percentile)
-        linear = lut[codes]  # E ** 2.2 by table lookup
+        # E ** 2.2 by table lookup (cv2.LUT is ~5x faster than numpy indexing for 8 bits).
+        linear = cv2.LUT(codes, lut) if codes.dtype == np.uint8 else lut[codes]
         linear -= lut[background][None, None, :]
         np.maximum(linear, 0.0, out=linear)
         return linear

@@ -9,8 +9,9 @@ SHA-256 of the canonical JSON of ``(format version, count, size, seed, render_kw
 ``00007.npz``: a zip (deflate) holding one array ``image``, ``float16``, shape
 ``(3, size, size)``, linear light. float16 keeps 3 significant digits over the range that matters
 (down to ~6e-5 as normals, ~6e-8 as subnormals), far finer than the 8-bit re-encoding it ends in,
-and the mostly black frames compress about 5x: ~0.32 MB per item at ``size=512`` (1.5 MB as raw
-float16, 3 MB as float32), ~10 MB for the default 32 items; loading one takes ~7 ms.
+and the mostly black frames compress 2-5x: 0.3-0.8 MB per item at ``size=512``, 0.45 MB on
+average with the default render options (1.5 MB as raw float16, 3 MB as float32), ~15 MB for the
+default 32 items; loading and checking one takes ~12 ms (once: items stay in memory).
 
 Every file is written to a temporary file in the same folder and moved into place with
 ``os.replace``, so readers see either no file or a whole one, whatever the number of processes
@@ -296,7 +297,8 @@ class ProceduralBank(LightSourceBank):
     def _load(self, index: int) -> torch.Tensor:
         path = self.path(index)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            # Open the file ourselves: np.load leaks its handle when the zip is truncated.
+            with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
                 image = data["image"]
             expected = (3, self.size, self.size)
             if image.dtype != np.float16 or image.shape != expected:

@@ -1,0 +1,167 @@
+"""Light-source compositing of the Brightness Peak Generator (paper Sec. 3.3, appendix).
+
+Domains: ``image`` is sRGB-like gamma-encoded in [0, 1]. Light sources from a bank are *linear
+light* (``L = E ** 2.2`` of an 8-bit light-source image ``E``, the library's bank convention).
+The paper composites in a gamma space with a random exponent ``g_f`` (paper Eq. 4)::
+
+    I_L = ((s_d I) ** g_f + sum_i ss(L_S, s_F, p_i) ** g_f) ** (1 / g_f)
+
+where ``L_S`` is the 8-bit-encoded light source, so ``L_S ** g_f = L ** (g_f / 2.2)``.
+``ss`` scales the light source to a square whose side is the image's long side times ``s_F`` and
+centres it at pixel ``p_i`` (paper "Light Source Sample").
+
+Every function is pure and batched: per-sample parameters are ``(B,)`` tensors, per-light ones
+``(M,)`` with ``M`` the number of placed lights.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import kornia
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .color import per_sample, safe_pow
+
+BANK_GAMMA = 2.2
+# Rec. 709 / sRGB luminance weights of linear RGB.
+LUMA = (0.2126, 0.7152, 0.0722)
+
+
+def _luma(x: torch.Tensor) -> torch.Tensor:
+    return LUMA[0] * x[:, 0:1] + LUMA[1] * x[:, 1:2] + LUMA[2] * x[:, 2:3]
+
+
+def mean_luminance(light: torch.Tensor) -> torch.Tensor:
+    """Mean linear luminance of each light source, ``(B,)``."""
+    return _luma(light).mean(dim=(1, 2, 3))
+
+
+def adjust_light_source(light, brightness, contrast, saturation, mean_luma=None) -> torch.Tensor:
+    """Photometric light-source augmentation of the paper's appendix, in linear light.
+
+    ``light`` (B, 3, S, S) >= 0; per-sample factors ``(B,)``: brightness multiplies (paper
+    U(1, 3)); contrast blends with the mean luminance (U(0.8, 1.2)); saturation blends with the
+    per-pixel luminance (U(0.8, 1.2)), as torchvision's adjust_contrast / adjust_saturation do.
+    Clipped at 0 (a light never emits negative light).
+
+    ``mean_luma`` (B,), the :func:`mean_luminance` of ``light`` before brightness, may be given
+    precomputed: a reduction's rounding depends on how threads split the batch, so a cached
+    per-image value keeps a batch bit-identical to its samples.
+    """
+    if mean_luma is None:
+        mean_luma = mean_luminance(light)
+    b = per_sample(brightness, light)
+    x = light * b
+    c = per_sample(contrast, x)
+    x = c * x + (1 - c) * b * per_sample(mean_luma, x)
+    s = per_sample(saturation, x)
+    x = s * x + (1 - s) * _luma(x)
+    return torch.clamp(x, min=0.0)
+
+
+def tint_light_source(light: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
+    """Recolour a light source to linear colour ``rgb`` (B, 3), keeping its luminance pattern.
+
+    ``out = Y(light) * rgb / Y(rgb)``: the luminance of the result equals the input's.
+    """
+    rgb = rgb.to(light)
+    y_rgb = (rgb * torch.tensor(LUMA, dtype=rgb.dtype, device=rgb.device)).sum(-1).clamp(min=1e-6)
+    return _luma(light) * (rgb / y_rgb[:, None]).reshape(-1, 3, 1, 1)
+
+
+def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None) -> torch.Tensor:
+    """Gaussian blur with per-sample ``sigma`` (B,) in pixels of ``light`` (paper: [0.1, 3]).
+
+    All samples share one kernel size, ``2 * ceil(3 * max_sigma) + 1`` (default: the largest
+    ``sigma`` of the batch), and each gets exactly its own normalised Gaussian (kornia). Pass the
+    largest sigma a caller can draw as ``max_sigma`` to make the result independent of the batch.
+    """
+    sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
+    largest = float(sigma.max()) if max_sigma is None else float(max_sigma)
+    size = 2 * int(np.ceil(3 * largest)) + 1
+    if size < 3:
+        return light
+    return kornia.filters.gaussian_blur2d(light, (size, size), torch.stack([sigma, sigma], 1), border_type="constant")
+
+
+def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:
+    """Sampling grid of ``ss(L_S, s_F, p_i)`` for ``grid_sample`` (one per light).
+
+    Parameters
+    ----------
+    center_xy : (M, 2) light centres ``p_i`` in output pixels (x right, y down).
+    side : (M,) side of the placed square light source in output pixels (long side times ``s_F``).
+    angle : (M,) rotation in radians (counter-clockwise on screen).
+    flip : (M,) bool, mirror the light source horizontally before rotating.
+    image_size : (H, W) of the output.
+
+    Returns
+    -------
+    (M, H, W, 2) grid in the light source's normalised coordinates ([-1, 1] spans the square).
+    """
+    h, w = image_size
+    device, dtype = center_xy.device, center_xy.dtype
+    ys = torch.arange(h, device=device, dtype=dtype) + 0.5  # pixel centres
+    xs = torch.arange(w, device=device, dtype=dtype) + 0.5
+    half = side / 2
+    cos, sin = torch.cos(angle) / half, torch.sin(angle) / half
+    mirror = torch.where(flip, -1.0, 1.0).to(dtype)
+    dx = xs[None, None, :] - center_xy[:, 0, None, None]  # (M, 1, W)
+    dy = ys[None, :, None] - center_xy[:, 1, None, None]  # (M, H, 1)
+    # inverse rotation of the offset, then the mirror: source = M^-1 R(-angle) (p - p_i) / half
+    u = (cos[:, None, None] * dx + sin[:, None, None] * dy) * mirror[:, None, None]
+    v = -sin[:, None, None] * dx + cos[:, None, None] * dy
+    return torch.stack([u, v], dim=-1)
+
+
+def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size, image_size) -> torch.Tensor:
+    """``sum_i ss(L, s_F, p_i)`` per image: (B, 3, H, W) of the placed, summed light sources.
+
+    ``lights`` (M, 3, S, S) is the (already encoded) light-source image of each placed light and
+    ``owner`` (M,) long the image it belongs to. Bilinear resampling; outside the square is 0.
+    """
+    grid = placement_grid(center_xy, side, angle, flip, image_size)
+    placed = F.grid_sample(lights, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    out = torch.zeros(batch_size, 3, *image_size, dtype=placed.dtype, device=placed.device)
+    return out.index_add_(0, owner, placed)
+
+
+def composite_gamma(image, light_sum, darken, gamma) -> torch.Tensor:
+    """Paper Eq. 4: ``clip(((s_d I) ** g_f + light_sum) ** (1 / g_f), 0, 1)``.
+
+    ``image`` sRGB-like (B, 3, H, W); ``light_sum`` the summed light sources already raised to
+    ``g_f`` (B, 3, H, W); ``darken`` ``s_d`` and ``gamma`` ``g_f`` per-sample (B,).
+    """
+    linear = safe_pow(image * per_sample(darken, image), gamma) + light_sum
+    return torch.clamp(safe_pow(linear, 1.0 / per_sample(gamma, image)), 0.0, 1.0)
+
+
+def encode_light_source(light: torch.Tensor, gamma) -> torch.Tensor:
+    """Bank linear light (``E ** 2.2``) -> the paper's ``L_S ** g_f``, i.e. ``L ** (g_f / 2.2)``."""
+    return safe_pow(light, per_sample(gamma, light) / BANK_GAMMA, floor=1e-12) * (light > 0)
+
+
+@functools.lru_cache(maxsize=1)
+def cct_table(lo: float = 1700.0, hi: float = 7000.0, step: float = 25.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """CCT grid (K) and linear sRGB colours (max 1), computed once with colour-science."""
+    from ..optics import cct_to_linear_srgb
+
+    kelvin = np.arange(lo, hi + step / 2, step)
+    rgb = np.stack([cct_to_linear_srgb(t) for t in kelvin])
+    return torch.from_numpy(kelvin).float(), torch.from_numpy(rgb).float()
+
+
+def cct_to_rgb(kelvin: torch.Tensor) -> torch.Tensor:
+    """Linear sRGB (max 1) of colour temperatures ``kelvin`` (any shape), from :func:`cct_table`.
+
+    Linear interpolation between 25 K grid points (colour changes by < 0.3 % per step).
+    """
+    grid, rgb = cct_table()
+    k = kelvin.float().clamp(float(grid[0]), float(grid[-1]))
+    pos = (k - grid[0]) / (grid[1] - grid[0])
+    i = pos.floor().long().clamp(max=len(grid) - 2)
+    frac = (pos - i)[..., None]
+    return rgb[i] * (1 - frac) + rgb[i + 1] * frac
