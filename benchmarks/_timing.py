@@ -8,7 +8,9 @@ import statistics
 import time
 
 import cv2
+import numpy as np
 import torch
+import torch.nn.functional as F
 
 
 def set_threads(n: int) -> None:
@@ -40,7 +42,13 @@ def images_per_second(fn, images_per_call: int = 1, min_seconds: float = 1.0, re
 
 
 def machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, OpenCV {cv2.__version__}"
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, OpenCV {cv2.__version__}"
 
 
 def print_table(title: str, rows: list[tuple[str, float]], reference: dict[str, float]) -> None:
@@ -51,3 +59,12 @@ def print_table(title: str, rows: list[tuple[str, float]], reference: dict[str, 
     for name, rate in rows:
         ratios = "".join(f" {rate / ref:14.2f}" for ref in reference.values())
         print(f"  {name:44s} {rate:9.1f}{ratios}")
+
+
+def demo_inputs(height: int, width: int) -> tuple[torch.Tensor, np.ndarray]:
+    """The demo photo resized to ``height x width``: a float32 (3, H, W) tensor and HWC uint8."""
+    from daynight_aug.io import default_photo
+
+    tensor = F.interpolate(default_photo()[None], size=(height, width), mode="bilinear", align_corners=False)
+    tensor = tensor[0].clamp(0, 1)
+    return tensor, (tensor.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)

@@ -4,7 +4,9 @@
 
 Prints images/second at 768x256 (the paper's training size) and 1242x375 (KITTI), with 1 and 2
 threads, and the ratio of each row to Albumentations ShotNoise and ISONoise. ImagingNoise runs on
-float32 (3, H, W) tensors, Albumentations on uint8 HWC arrays (what each is normally fed).
+float32 (3, H, W) tensors, Albumentations on uint8 HWC arrays (what each is normally fed). The
+input is the demo photo resized to each size (noise cost depends on brightness: dark pixels take
+the exact Poisson path).
 """
 
 from __future__ import annotations
@@ -12,10 +14,9 @@ from __future__ import annotations
 import argparse
 import warnings
 
-import numpy as np
 import torch
 
-from _timing import images_per_second, machine, print_table, set_threads
+from _timing import demo_inputs, images_per_second, machine, print_table, set_threads
 
 from daynight_aug import ImagingNoise
 
@@ -30,10 +31,8 @@ def main() -> None:
     import albumentations as A
 
     print(f"machine: {machine()}, albumentations {A.__version__}")
-    rng = np.random.default_rng(0)
     for h, w in SIZES:
-        uint8 = (rng.random((h, w, 3)) * 255).astype(np.uint8)
-        tensor = torch.from_numpy(uint8.transpose(2, 0, 1).astype(np.float32) / 255)
+        tensor, uint8 = demo_inputs(h, w)
         for threads in (1, 2):
             set_threads(threads)
             ours = {

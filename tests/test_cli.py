@@ -12,11 +12,20 @@ from daynight_aug.cli import main
 from daynight_aug.io import default_photo, load_image, save_image, to_tensor, to_uint8
 
 
+SMALL_BANK = ["--bank-count", "2", "--bank-size", "64"]
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("DAYNIGHT_AUG_CACHE", str(tmp_path / "cache"))
+
+
 def test_demo_on_the_default_photo_writes_a_labelled_sheet(tmp_path, capsys):
     out = tmp_path / "sheet.png"
-    assert main(["demo", "--out", str(out), "--seed", "3"]) == 0
+    assert main(["demo", "--out", str(out), "--seed", "3", *SMALL_BANK]) == 0
     sheet = cv2.imread(str(out))
-    assert sheet is not None and sheet.shape == (2 * (26 + 324), 3 * 480, 3)
+    # 10 panels (input, 2 x BPG and BPG + ING, 5 x ING) in rows of 3, each 26 px label + 324 px
+    assert sheet is not None and sheet.shape == (4 * (26 + 324), 3 * 480, 3)
     assert str(out) in capsys.readouterr().out
     # panels differ from the input panel (noise was added) and between seeds
     first, second = sheet[26:350, :480].astype(int), sheet[26:350, 480:960].astype(int)
@@ -27,15 +36,20 @@ def test_demo_on_a_user_image(tmp_path):
     photo = tmp_path / "day.png"
     save_image(photo, (np.random.default_rng(0).random((40, 60, 3)) * 255).astype(np.uint8))
     out = tmp_path / "night.png"
-    assert main(["demo", str(photo), "--out", str(out)]) == 0
+    assert main(["demo", str(photo), "--out", str(out), *SMALL_BANK]) == 0
     assert cv2.imread(str(out)) is not None
 
 
 def test_demo_reports_an_unreadable_image(tmp_path, capsys):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"not an image")
-    assert main(["demo", str(bad), "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["demo", str(bad), "--out", str(tmp_path / "x.png"), *SMALL_BANK]) == 2
     assert "cannot read an image" in capsys.readouterr().err
+
+
+def test_demo_reports_a_missing_flare7k_root(tmp_path, capsys):
+    assert main(["demo", "--flare7k", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.png")]) == 2
+    assert "Compound_Flare" in capsys.readouterr().err
 
 
 def test_console_script_entry_point_runs():

@@ -11,10 +11,12 @@ from . import __version__
 
 def _demo(args) -> int:
     from .demo import build_panels, contact_sheet
+    from .flares import Flare7KBank, ProceduralBank
     from .io import default_photo, load_image, save_image
 
     image = load_image(args.image) if args.image else default_photo()
-    sheet = contact_sheet(build_panels(image, seed=args.seed))
+    bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size)
+    sheet = contact_sheet(build_panels(image, seed=args.seed, bank=bank))
     path = save_image(args.out, sheet)
     source = args.image or "scikit-image's Middlebury motorcycle photo"
     print(f"wrote {path} ({sheet.shape[1]}x{sheet.shape[0]} px) from {source}")
@@ -29,6 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("image", nargs="?", help="an 8-bit image file (default: a real photo shipped by scikit-image)")
     demo.add_argument("--out", type=Path, default=Path("daynight_demo.png"), help="output PNG (default: %(default)s)")
     demo.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    demo.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")
+    demo.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
+    demo.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")
     demo.set_defaults(func=_demo)
     return parser
 

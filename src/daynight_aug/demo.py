@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from .io import to_uint8
-from .transforms import ImagingNoise
+from .transforms import BrightnessPeak, ImagingNoise
 
 
 @dataclass(frozen=True)
@@ -38,9 +38,28 @@ def noise_panels(image: torch.Tensor, seed: int) -> list[Panel]:
     return panels
 
 
-def build_panels(image: torch.Tensor, seed: int = 0) -> list[Panel]:
-    """The demo's panels: the input, then night renderings."""
-    return [Panel("input (day)", image), *noise_panels(image, seed)]
+def light_panels(image: torch.Tensor, seed: int, bank=None) -> list[Panel]:
+    """BrightnessPeak (paper sampling), then BrightnessPeak followed by ImagingNoise."""
+    if bank is None:
+        from .flares import ProceduralBank
+
+        bank = ProceduralBank()
+    ing = ImagingNoise()
+    panels = []
+    for i, bpg in enumerate([BrightnessPeak(bank), BrightnessPeak(bank, colour="cct")]):
+        lit, p = bpg(image, generator=torch.Generator().manual_seed(seed + 10 + i), return_params=True)
+        n, s_f, s_d = int(p.light_count[0]), float(p.scale[0]), float(p.darken[0])
+        tint = f" {float(p.cct[0]):.0f}K" if bool(p.tinted[0]) else ""
+        panels.append(Panel(f"BPG {n} light(s){tint} s_F={s_f:.2f} s_d={s_d:.2f}", lit))
+        noisy, q = ing(lit, generator=torch.Generator().manual_seed(seed + 20 + i), return_params=True)
+        camera = ing.cameras[int(q.camera_index[0])]
+        panels.append(Panel(f"BPG + ING {camera} K={float(q.gain[0]):.2f}", noisy))
+    return panels
+
+
+def build_panels(image: torch.Tensor, seed: int = 0, bank=None) -> list[Panel]:
+    """The demo's panels: the input, light sources (and light + noise), then sensor noise alone."""
+    return [Panel("input (day)", image), *light_panels(image, seed, bank), *noise_panels(image, seed)]
 
 
 def contact_sheet(panels: list[Panel], columns: int = 3, width: int = 480) -> np.ndarray:

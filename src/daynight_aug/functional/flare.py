@@ -76,12 +76,12 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
     """Gaussian blur with per-sample ``sigma`` (B,) in pixels of ``light`` (paper: [0.1, 3]).
 
     All samples share one kernel size, ``2 * ceil(3 * max_sigma) + 1`` (default: the largest
-    ``sigma`` of the batch), and each gets exactly its own normalised Gaussian (kornia). Pass the
-    largest sigma a caller can draw as ``max_sigma`` to make the result independent of the batch.
+    ``sigma`` of the batch), and each gets exactly its own normalised Gaussian (kornia, zero
+    border: no light outside the square). Pass the largest sigma a caller can draw as
+    ``max_sigma`` to make the result independent of the batch.
     """
     sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
-    largest = float(sigma.max()) if max_sigma is None else float(max_sigma)
-    size = 2 * int(np.ceil(3 * largest)) + 1
+    size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
     if size < 3:
         return light
     return kornia.filters.gaussian_blur2d(light, (size, size), torch.stack([sigma, sigma], 1), border_type="constant")
@@ -107,14 +107,16 @@ def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:
     ys = torch.arange(h, device=device, dtype=dtype) + 0.5  # pixel centres
     xs = torch.arange(w, device=device, dtype=dtype) + 0.5
     half = side / 2
-    cos, sin = torch.cos(angle) / half, torch.sin(angle) / half
     mirror = torch.where(flip, -1.0, 1.0).to(dtype)
+    cos = (torch.cos(angle) / half)[:, None, None]
+    sin = (torch.sin(angle) / half)[:, None, None]
     dx = xs[None, None, :] - center_xy[:, 0, None, None]  # (M, 1, W)
     dy = ys[None, :, None] - center_xy[:, 1, None, None]  # (M, H, 1)
-    # inverse rotation of the offset, then the mirror: source = M^-1 R(-angle) (p - p_i) / half
-    u = (cos[:, None, None] * dx + sin[:, None, None] * dy) * mirror[:, None, None]
-    v = -sin[:, None, None] * dx + cos[:, None, None] * dy
-    return torch.stack([u, v], dim=-1)
+    # source = Mirror R(-angle) (p - p_i) / half, written straight into the grid's two planes
+    grid = torch.empty(center_xy.shape[0], h, w, 2, device=device, dtype=dtype)
+    torch.add(cos * mirror[:, None, None] * dx, sin * mirror[:, None, None] * dy, out=grid[..., 0])
+    torch.add(-sin * dx, cos * dy, out=grid[..., 1])
+    return grid
 
 
 def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size, image_size) -> torch.Tensor:

@@ -1,0 +1,79 @@
+"""Throughput of BrightnessPeak beside Albumentations RandomSunFlare, same run.
+
+    python benchmarks/bench_flares.py [--seconds 1.0]
+
+Prints images/second at 768x256 and 1242x375 with 1 and 2 threads: BrightnessPeak with the
+paper's sampling (1-4 lights) and with exactly 1 and 4 lights, against RandomSunFlare with its
+defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W) tensors,
+Albumentations on uint8 HWC arrays. The light-source bank is built (or loaded from the cache)
+before timing; building it is timed on its own line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+import warnings
+
+import torch
+
+from _timing import demo_inputs, images_per_second, machine, print_table, set_threads
+
+from daynight_aug import BrightnessPeak
+from daynight_aug.flares import ProceduralBank
+
+SIZES = [(256, 768), (375, 1242)]
+
+
+def fixed_count(transform: BrightnessPeak, count: int, generator: torch.Generator):
+    """Sample params, then force ``count`` lights (positions drawn uniformly)."""
+
+    def run(image):
+        p = transform.sample_params(1, generator)
+        xy = torch.rand(1, count, 2, generator=generator)
+        p = type(p)(**{**p.__dict__, "light_xy": xy, "light_mask": torch.ones(1, count, dtype=torch.bool)})
+        return transform.apply(image, p)
+
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
+    parser.add_argument("--bank-size", type=int, default=512, help="light-source side in pixels")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    import albumentations as A
+
+    print(f"machine: {machine()}, albumentations {A.__version__}")
+    set_threads(1)
+    with tempfile.TemporaryDirectory() as cold:
+        start = time.perf_counter()
+        ProceduralBank(count=2, size=args.bank_size, cache_dir=cold, progress=False)
+        per_item = (time.perf_counter() - start) / 2
+    print(f"procedural bank: {per_item:.2f} s per {args.bank_size}px light source to render (1 thread), once, then cached")
+    bank = ProceduralBank(size=args.bank_size)
+    for h, w in SIZES:
+        tensor, uint8 = demo_inputs(h, w)
+        for threads in (1, 2):
+            set_threads(threads)
+            g = torch.Generator().manual_seed(0)
+            bp = BrightnessPeak(bank)
+            one, four = fixed_count(bp, 1, g), fixed_count(bp, 4, g)
+            rows = [
+                ("daynight_aug BrightnessPeak paper (1-4 lights)", images_per_second(lambda: bp(tensor, generator=g), min_seconds=args.seconds)),
+                ("daynight_aug BrightnessPeak 1 light", images_per_second(lambda: one(tensor), min_seconds=args.seconds)),
+                ("daynight_aug BrightnessPeak 4 lights", images_per_second(lambda: four(tensor), min_seconds=args.seconds)),
+            ]
+            for name, t in [
+                ("albumentations RandomSunFlare()", A.RandomSunFlare(p=1.0)),
+                ("albumentations RandomSunFlare(physics_based)", A.RandomSunFlare(p=1.0, method="physics_based")),
+            ]:
+                rows.append((name, images_per_second(lambda t=t: t(image=uint8), min_seconds=args.seconds)))
+            rates = dict(rows)
+            print_table(f"{w}x{h}, {threads} thread(s)", rows, {"SunFlare": rates["albumentations RandomSunFlare()"]})
+
+
+if __name__ == "__main__":
+    main()
