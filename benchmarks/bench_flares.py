@@ -1,10 +1,11 @@
-"""Throughput of BrightnessPeak beside Albumentations RandomSunFlare, same run.
+"""Throughput of BrightnessPeak (with and without re-rendering) beside RandomSunFlare, same run.
 
     python benchmarks/bench_flares.py [--seconds 1.0]
 
 Prints images/second at 768x256 and 1242x375 with 1 and 2 threads: BrightnessPeak with the
-paper's sampling (1-4 lights) and with exactly 1 and 4 lights, against RandomSunFlare with its
-defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W) tensors,
+paper's sampling (1-4 lights) and with exactly 1 and 4 lights, with and without reflections
+re-rendered from depth (a level road 1.65 m below a KITTI-like camera, and a wall at 30 m above
+the horizon), against RandomSunFlare with its defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W) tensors,
 Albumentations on uint8 HWC arrays. The light-source bank is built (or loaded from the cache)
 before timing; building it is timed on its own line.
 """
@@ -12,6 +13,7 @@ before timing; building it is timed on its own line.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 import warnings
@@ -22,20 +24,33 @@ from _timing import demo_inputs, images_per_second, machine, print_table, set_th
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
+from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
 
 SIZES = [(256, 768), (375, 1242)]
 
 
-def fixed_count(transform: BrightnessPeak, count: int, generator: torch.Generator):
-    """Sample params, then force ``count`` lights (positions drawn uniformly)."""
+def fixed_count(transform: BrightnessPeak, count: int, generator: torch.Generator, **scene):
+    """Sample params, force ``count`` lights (positions and depths drawn uniformly), apply."""
 
     def run(image):
         p = transform.sample_params(1, generator)
-        xy = torch.rand(1, count, 2, generator=generator)
-        p = type(p)(**{**p.__dict__, "light_xy": xy, "light_mask": torch.ones(1, count, dtype=torch.bool)})
-        return transform.apply(image, p)
+        forced = {
+            "light_xy": torch.rand(1, count, 2, generator=generator),
+            "light_mask": torch.ones(1, count, dtype=torch.bool),
+            "light_depth_fraction": torch.rand(1, count, generator=generator) * 0.5 + 0.5,
+            "light_position": torch.full((1, count, 3), float("nan")),
+        }
+        p = dataclasses.replace(p, **forced)
+        return transform.apply(image, p, **scene)
 
     return run
+
+
+def road_scene(height: int, width: int) -> dict:
+    """Metric depth of a level road 1.65 m below a KITTI-like camera, a wall at 30 m above it."""
+    k = default_intrinsics(height, width)
+    depth = flat_ground_depth(k, 1.65, 1, (height, width)).clamp(max=30.0)[0]
+    return {"depth": depth, "intrinsics": k[0], "camera_height": None}
 
 
 def main() -> None:
@@ -60,12 +75,16 @@ def main() -> None:
             set_threads(threads)
             g = torch.Generator().manual_seed(0)
             bp = BrightnessPeak(bank)
-            one, four = fixed_count(bp, 1, g), fixed_count(bp, 4, g)
-            rows = [
-                ("daynight_aug BrightnessPeak paper (1-4 lights)", images_per_second(lambda: bp(tensor, generator=g), min_seconds=args.seconds)),
-                ("daynight_aug BrightnessPeak 1 light", images_per_second(lambda: one(tensor), min_seconds=args.seconds)),
-                ("daynight_aug BrightnessPeak 4 lights", images_per_second(lambda: four(tensor), min_seconds=args.seconds)),
-            ]
+            scene = road_scene(h, w)
+            variants = {
+                "daynight_aug BrightnessPeak paper (1-4 lights)": lambda x: bp(x, generator=g),
+                "daynight_aug BrightnessPeak 1 light": fixed_count(bp, 1, g),
+                "daynight_aug BrightnessPeak 4 lights": fixed_count(bp, 4, g),
+                "daynight_aug BrightnessPeak paper + reflections": lambda x: bp(x, generator=g, **scene),
+                "daynight_aug BrightnessPeak 1 light + reflections": fixed_count(bp, 1, g, **scene),
+                "daynight_aug BrightnessPeak 4 lights + reflections": fixed_count(bp, 4, g, **scene),
+            }
+            rows = [(n, images_per_second(lambda f=f: f(tensor), min_seconds=args.seconds)) for n, f in variants.items()]
             for name, t in [
                 ("albumentations RandomSunFlare()", A.RandomSunFlare(p=1.0)),
                 ("albumentations RandomSunFlare(physics_based)", A.RandomSunFlare(p=1.0, method="physics_based")),

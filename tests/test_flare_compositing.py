@@ -10,19 +10,11 @@ import torch
 from daynight_aug import BrightnessPeak, BrightnessPeakParams
 from daynight_aug.flares import TensorBank
 from daynight_aug.functional import flare as fn
+from synthetic import blob_bank
 
 
 def gen(seed):
     return torch.Generator().manual_seed(seed)
-
-
-def blob_bank(n=3, size=64):
-    """Radial blobs with a bright core, each with a different colour, plus one marked quadrant."""
-    yy, xx = torch.meshgrid(torch.arange(size) + 0.5, torch.arange(size) + 0.5, indexing="ij")
-    r = torch.hypot(xx - size / 2, yy - size / 2) / (size / 2)
-    base = torch.clamp(1 - r, min=0) ** 2
-    colours = torch.tensor([[1.0, 0.3, 0.05], [0.9, 0.9, 1.0], [0.6, 1.0, 0.4]])
-    return TensorBank(torch.stack([base * colours[i % 3, :, None, None] for i in range(n)]))
 
 
 def test_composite_without_lights_is_the_darkened_image():

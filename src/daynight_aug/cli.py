@@ -12,11 +12,12 @@ from . import __version__
 def _demo(args) -> int:
     from .demo import build_panels, contact_sheet
     from .flares import Flare7KBank, ProceduralBank
-    from .io import default_photo, load_image, save_image
+    from .io import default_depth, default_photo, load_image, save_image
 
     image = load_image(args.image) if args.image else default_photo()
+    depth, intrinsics = (None, None) if args.image else default_depth()
     bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size)
-    sheet = contact_sheet(build_panels(image, seed=args.seed, bank=bank))
+    sheet = contact_sheet(build_panels(image, seed=args.seed, bank=bank, depth=depth, intrinsics=intrinsics))
     path = save_image(args.out, sheet)
     source = args.image or "scikit-image's Middlebury motorcycle photo"
     print(f"wrote {path} ({sheet.shape[1]}x{sheet.shape[0]} px) from {source}")

@@ -38,12 +38,8 @@ def noise_panels(image: torch.Tensor, seed: int) -> list[Panel]:
     return panels
 
 
-def light_panels(image: torch.Tensor, seed: int, bank=None) -> list[Panel]:
+def light_panels(image: torch.Tensor, seed: int, bank) -> list[Panel]:
     """BrightnessPeak (paper sampling), then BrightnessPeak followed by ImagingNoise."""
-    if bank is None:
-        from .flares import ProceduralBank
-
-        bank = ProceduralBank()
     ing = ImagingNoise()
     panels = []
     for i, bpg in enumerate([BrightnessPeak(bank), BrightnessPeak(bank, colour="cct")]):
@@ -57,9 +53,33 @@ def light_panels(image: torch.Tensor, seed: int, bank=None) -> list[Panel]:
     return panels
 
 
-def build_panels(image: torch.Tensor, seed: int = 0, bank=None) -> list[Panel]:
-    """The demo's panels: the input, light sources (and light + noise), then sensor noise alone."""
-    return [Panel("input (day)", image), *light_panels(image, seed, bank), *noise_panels(image, seed)]
+def rerender_panels(image: torch.Tensor, depth, intrinsics, seed: int, bank) -> list[Panel]:
+    """BrightnessPeak with reflections re-rendered from metric depth, beside light sources only.
+
+    The demo photo is a room (surfaces 2-5 m away), so the reflections use ``reflection_gain=0.2``
+    (see ``BrightnessPeak``); the paper's gain of 1 suits street scenes.
+    """
+    bpg = BrightnessPeak(bank, reflection_gain=0.2)
+    panels = []
+    for i in range(2):
+        params = bpg.sample_params(1, torch.Generator().manual_seed(seed + 30 + i))
+        params = bpg.resolve(params, image, depth=depth, intrinsics=intrinsics, camera_height=None)
+        lit = bpg.apply(image, params, depth=depth, intrinsics=intrinsics, camera_height=None)
+        z = float(params.light_position[0, 0, 2])
+        panels.append(Panel(f"BPG + reflections x0.2 ({int(params.light_count[0])} light(s), first at {z:.1f} m)", lit))
+        panels.append(Panel("same lights, no reflections", bpg.apply(image, params)))
+    return panels
+
+
+def build_panels(image: torch.Tensor, seed: int = 0, bank=None, depth=None, intrinsics=None) -> list[Panel]:
+    """The demo's panels: the input, light sources (and light + noise), re-rendered reflections
+    when metric ``depth`` and ``intrinsics`` are given, then sensor noise alone."""
+    if bank is None:
+        from .flares import ProceduralBank
+
+        bank = ProceduralBank()
+    rerendered = rerender_panels(image, depth, intrinsics, seed, bank) if depth is not None else []
+    return [Panel("input (day)", image), *light_panels(image, seed, bank), *rerendered, *noise_panels(image, seed)]
 
 
 def contact_sheet(panels: list[Panel], columns: int = 3, width: int = 480) -> np.ndarray:

@@ -68,3 +68,29 @@ def default_photo() -> torch.Tensor:
 
     left, _, _ = stereo_motorcycle()
     return to_tensor(left)
+
+
+# Middlebury 2014 "Motorcycle" calibration at scikit-image's resolution (from the dataset's calib.txt)
+MOTORCYCLE_FOCAL_PX = 994.978
+MOTORCYCLE_BASELINE_M = 0.193001
+MOTORCYCLE_DOFFS_PX = 31.086
+
+
+def default_depth() -> tuple[torch.Tensor, torch.Tensor]:
+    """Metric depth and intrinsics of :func:`default_photo`, from its stereo disparity.
+
+    ``depth = f B / (d + doffs)`` in metres with ``f = 994.978`` px, ``B = 0.193001`` m and
+    ``doffs = 31.086`` px; invalid disparity (+inf) gives depth 0 (invalid). Returns depth
+    ``(1, 500, 741)`` and the ``(3, 3)`` pinhole matrix, principal point at the image centre
+    (``((W - 1) / 2, (H - 1) / 2)``, an approximation: the calibration's is near it).
+    """
+    from skimage.data import stereo_motorcycle
+
+    _, _, disparity = stereo_motorcycle()
+    valid = np.isfinite(disparity)
+    depth = np.zeros(disparity.shape, np.float32)
+    depth[valid] = MOTORCYCLE_FOCAL_PX * MOTORCYCLE_BASELINE_M / (disparity[valid] + MOTORCYCLE_DOFFS_PX)
+    h, w = disparity.shape
+    f = MOTORCYCLE_FOCAL_PX
+    k = torch.tensor([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    return torch.from_numpy(depth)[None], k

@@ -54,6 +54,10 @@ class RandomTransform:
         if not isinstance(image, torch.Tensor) or image.ndim not in (3, 4):
             check_image(image)  # raises the descriptive error
         batch = 1 if image.ndim == 3 else image.shape[0]
-        params = self.sample_params(batch, generator)
+        params = self.resolve(self.sample_params(batch, generator), image, **aux)
         out = self.apply(image, params, **aux)
         return (out, params) if return_params else out
+
+    def resolve(self, params: Params, image: torch.Tensor, **aux) -> Params:
+        """Fill in the parts of a record that depend on the data (e.g. depth); default: none."""
+        return params

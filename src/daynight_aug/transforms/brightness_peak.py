@@ -8,7 +8,9 @@ import math
 import torch
 import torch.nn.functional as F
 
+from .._checks import check_tensor
 from ..functional import flare as fn
+from ..functional import geometry, shading
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
 from .base import RandomTransform, batch_size_of
@@ -36,6 +38,14 @@ class BrightnessPeakParams(Params):
     tinted (bool), cct (K): the light source recoloured to that colour temperature when tinted.
     light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1).
     light_mask : (B, N) which of the N slots hold a light.
+    light_depth_fraction : (B, N) each light's depth as a fraction of its limit
+        ``min(scene depth at p_i, max_light_depth)`` (re-rendering).
+
+    Filled in from the depth by ``resolve`` (NaN until then, and when no depth is given):
+
+    metric_scale : (B,) metres per depth unit (1 for metric depth).
+    scale_fallback : (B,) bool, True where no ground was found and the depth was taken as metric.
+    light_position : (B, N, 3) light positions ``P_i`` in metres (camera frame).
     """
 
     scale: torch.Tensor
@@ -53,6 +63,15 @@ class BrightnessPeakParams(Params):
     cct: torch.Tensor
     light_xy: torch.Tensor
     light_mask: torch.Tensor
+    light_depth_fraction: torch.Tensor
+    metric_scale: torch.Tensor
+    scale_fallback: torch.Tensor
+    light_position: torch.Tensor
+
+    @property
+    def resolved(self) -> bool:
+        """Whether the depth-dependent fields are filled in."""
+        return bool(torch.isfinite(self.metric_scale).all())
 
     @property
     def light_count(self) -> torch.Tensor:
@@ -91,6 +110,33 @@ class BrightnessPeak(RandomTransform):
     light_resolution : int
         Side in pixels at which light sources are augmented before placement (speed; bank
         images are resized once to it and kept in memory).
+    depth_fraction_range : (float, float)
+        Re-rendering: a light's depth is this fraction (uniform) of ``min(scene depth at p_i,
+        max_light_depth)``, so it sits in front of the surface it is seen against. The paper
+        only bounds it; the default keeps lights near the surfaces, like lamps on poles.
+    max_light_depth : float
+        Farthest light in metres (paper: 25 m).
+    k_d, k_s, shininess : float
+        Coarse-material and Phong constants (paper: 2, 5, 8).
+    normals : {"exact", "paper"}
+        Surface normals from the back-projected point cloud (default), or the paper's
+        orthographic formula (see ``functional.geometry.depth_to_normals``).
+    reflection_gain : float
+        Multiplies the reflections (1 reproduces the paper). The paper's ``1 / r^2`` with ``r`` in
+        metres was tuned for street scenes with lights up to 25 m away; in a room (lights 1-5 m
+        from the surfaces) reflections saturate, and a gain of ~0.2 looks natural.
+    shading_scale : float
+        Resolution of the shading pass relative to the image (reflections are smooth; the
+        result is upsampled bilinearly and masked by the full-resolution depth's validity).
+        1 shades every pixel.
+
+    Re-rendering (paper "Re-rendering"): call with ``depth`` ``(B, 1, H, W)`` and ``intrinsics``
+    ``(B, 3, 3)`` (pixels of this image). With ``camera_height`` (metres, default KITTI's
+    1.65) the depth may be up to scale: it is made metric from the ground plane; pass
+    ``camera_height=None`` for depth already in metres. ``flat_ground=True`` without depth
+    assumes a level ground plane at ``camera_height`` (and KITTI-like intrinsics if none are
+    given) so images without depth still get road reflections. Invalid depth (0, inf, NaN)
+    gets no reflection. Without depth only the light sources are composited.
     """
 
     def __init__(
@@ -107,6 +153,14 @@ class BrightnessPeak(RandomTransform):
         colour: str = "image",
         cct_probability: float = 1.0,
         light_resolution: int = 256,
+        depth_fraction_range=(0.5, 1.0),
+        max_light_depth: float = 25.0,
+        k_d: float = shading.K_D,
+        k_s: float = shading.K_S,
+        shininess: float = shading.SHININESS,
+        normals: str = "exact",
+        reflection_gain: float = 1.0,
+        shading_scale: float = 0.5,
     ):
         if bank is None:
             from ..flares import ProceduralBank
@@ -133,6 +187,21 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"light_resolution: expected an int >= 8, got {light_resolution}")
         self.colour, self.cct_probability = colour, float(cct_probability)
         self.light_resolution = int(light_resolution)
+        self.depth_fraction_range = _check_range(depth_fraction_range, "depth_fraction_range")
+        if self.depth_fraction_range[1] > 1:
+            raise ValueError(f"depth_fraction_range: expected fractions in (0, 1], got {depth_fraction_range!r}")
+        if not max_light_depth > 0:
+            raise ValueError(f"max_light_depth: expected metres > 0, got {max_light_depth}")
+        if normals not in ("exact", "paper"):
+            raise ValueError(f"normals: expected 'exact' or 'paper', got {normals!r}")
+        self.max_light_depth, self.normals = float(max_light_depth), normals
+        self.k_d, self.k_s, self.shininess = float(k_d), float(k_s), float(shininess)
+        if not reflection_gain >= 0:
+            raise ValueError(f"reflection_gain: expected a factor >= 0, got {reflection_gain}")
+        self.reflection_gain = float(reflection_gain)
+        if not 0 < shading_scale <= 1:
+            raise ValueError(f"shading_scale: expected a resolution factor in (0, 1], got {shading_scale}")
+        self.shading_scale = float(shading_scale)
         self._working: dict[tuple[int, str], torch.Tensor] = {}
 
     @property
@@ -156,6 +225,7 @@ class BrightnessPeak(RandomTransform):
         light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))
         cct = _sample_cct(b, generator)
         tinted = torch.rand(b, generator=generator) < self.cct_probability
+        fraction = uniform(self.depth_fraction_range, (b, self.max_lights))
         n = int(count.max())
         return BrightnessPeakParams(
             scale=scale,
@@ -173,6 +243,10 @@ class BrightnessPeak(RandomTransform):
             cct=cct,
             light_xy=light_xy[:, :n].contiguous(),
             light_mask=(slots[None, :n] < count[:, None]),
+            light_depth_fraction=fraction[:, :n].contiguous(),
+            metric_scale=torch.full((b,), math.nan),
+            scale_fallback=torch.zeros(b, dtype=torch.bool),
+            light_position=torch.full((b, n, 3), math.nan),
         )
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
@@ -188,9 +262,13 @@ class BrightnessPeak(RandomTransform):
         largest = max(self.blur_range[1], float(params.blur_sigma.max()))  # batch-independent kernel
         return fn.blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)
 
-    def _apply(self, image: torch.Tensor, params: BrightnessPeakParams) -> torch.Tensor:
+    def _apply(
+        self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
+        camera_height=1.65, flat_ground: bool = False,
+    ) -> torch.Tensor:
         b, _, h, w = image.shape
-        encoded = fn.encode_light_source(self.light_sources(params, image.device), params.gamma)
+        lights = self.light_sources(params, image.device)
+        encoded = fn.encode_light_source(lights, params.gamma)
         owner, slot = torch.nonzero(params.light_mask, as_tuple=True)
         centres = params.light_xy[owner, slot] * torch.tensor([w, h], dtype=image.dtype, device=image.device)
         light_sum = fn.place_light_sources(
@@ -203,7 +281,92 @@ class BrightnessPeak(RandomTransform):
             batch_size=b,
             image_size=(h, w),
         )
+        scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
+        if scene is not None:
+            if not params.resolved:
+                params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
+            depth, intrinsics, _ = scene
+            light_sum = light_sum + self.reflections(image, params, lights, depth * params.metric_scale.reshape(-1, 1, 1, 1), intrinsics)
         return fn.composite_gamma(image, light_sum, params.darken, params.gamma)
+
+    def reflections(self, image, params, lights, metric_depth, intrinsics) -> torch.Tensor:
+        """Sum of the Phong reflections ``I_R`` of every light, (B, 3, H, W) (paper appendix).
+
+        Shaded at ``shading_scale`` of the resolution (nearest-neighbour depth, area-averaged
+        image for the material, intrinsics rescaled), then upsampled bilinearly.
+        """
+        h, w = image.shape[-2:]
+        small = (max(1, round(h * self.shading_scale)), max(1, round(w * self.shading_scale)))
+        depth_s, image_s, k_s = metric_depth, image, intrinsics
+        if small != (h, w):
+            depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
+            image_s = F.interpolate(image, size=small, mode="area")
+            k_s = rescale_intrinsics(intrinsics, small[1] / w, small[0] / h)
+        points = geometry.backproject(depth_s, k_s)
+        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
+        points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
+        diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
+        colour = light_colour(lights)[:, None, :].expand(-1, params.light_mask.shape[1], -1)
+        shaded = shading.phong_reflections(
+            points, normals, diffuse, specular, params.light_position.to(image), colour,
+            params.light_mask, params.scale * self.reflection_gain, self.shininess,
+        )
+        if small == (h, w):
+            return shaded
+        valid_full = torch.isfinite(metric_depth) & (metric_depth > 0)
+        return F.interpolate(shaded, size=(h, w), mode="bilinear", align_corners=False) * valid_full
+
+    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
+        """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.
+
+        Without depth (and ``flat_ground=False``) the record is returned unchanged.
+        """
+        batched = image if image.ndim == 4 else image[None]
+        scene = self._scene(batched, depth, intrinsics, camera_height, flat_ground)
+        if scene is None:
+            return params
+        depth, intrinsics, height = scene
+        params = params.to(depth.device)
+        if height is None:
+            scale = torch.ones(depth.shape[0], dtype=depth.dtype, device=depth.device)
+            fallback = torch.zeros(depth.shape[0], dtype=torch.bool, device=depth.device)
+        else:
+            scale, fallback, _ = geometry.ground_scale(depth, intrinsics, height)
+        metric = depth * scale.reshape(-1, 1, 1, 1)
+        h, w = depth.shape[-2:]
+        # light centres are in continuous pixel coordinates (pixel i spans [i, i + 1)); the
+        # geometry puts pixel centres at integers
+        pixel_xy = params.light_xy.to(depth) * torch.tensor([w, h], dtype=depth.dtype, device=depth.device) - 0.5
+        limit = geometry.light_depth_limit(pixel_xy, metric, self.max_light_depth)
+        z = limit * params.light_depth_fraction.to(depth)
+        position = geometry.light_positions(pixel_xy, z, intrinsics)
+        return dataclasses.replace(params, metric_scale=scale, scale_fallback=fallback, light_position=position)
+
+    def _scene(self, image, depth, intrinsics, camera_height, flat_ground):
+        """Validated ``(depth, intrinsics, camera_height or None)``, or None without depth."""
+        b, _, h, w = image.shape
+        if depth is None and not flat_ground:
+            return None
+        if depth is None:
+            if camera_height is None:
+                raise ValueError("camera_height: flat_ground=True needs the camera height in metres, got None")
+            intrinsics = default_intrinsics(h, w, b, image.device) if intrinsics is None else intrinsics
+            return flat_ground_depth(intrinsics, camera_height, b, (h, w)).to(image), intrinsics.to(image), None
+        check_tensor(depth, "depth")
+        if depth.ndim == 3:
+            depth = depth[None]
+        if depth.shape != (b, 1, h, w):
+            raise ValueError(f"depth: expected shape {(b, 1, h, w)} to match the image {tuple(image.shape)}, got {tuple(depth.shape)}")
+        if intrinsics is None:
+            raise ValueError("intrinsics: re-rendering from depth needs the (B, 3, 3) camera matrix in pixels, got None")
+        check_tensor(intrinsics, "intrinsics")
+        if intrinsics.ndim == 2:
+            intrinsics = intrinsics.expand(b, 3, 3)
+        if intrinsics.shape != (b, 3, 3):
+            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)} or (3, 3), got {tuple(intrinsics.shape)}")
+        if camera_height is not None and not float(torch.as_tensor(camera_height).min()) > 0:
+            raise ValueError(f"camera_height: expected metres > 0 (or None for metric depth), got {camera_height}")
+        return depth.to(image), intrinsics.to(image), camera_height
 
     def _working_copy(self, index: int, device) -> tuple[torch.Tensor, torch.Tensor]:
         """Bank item ``index`` at ``light_resolution`` on ``device``, and its mean luminance."""
@@ -230,3 +393,43 @@ def _sample_cct(batch: int, generator) -> torch.Tensor:
     kind = torch.multinomial(probs / probs.sum(), batch, replacement=True, generator=generator)
     bounds = torch.tensor([r for _, r in LIGHT_TYPES])[kind]
     return bounds[:, 0] + (bounds[:, 1] - bounds[:, 0]) * torch.rand(batch, generator=generator)
+
+
+def light_colour(lights: torch.Tensor) -> torch.Tensor:
+    """Colour ``I_F`` of each light source (B, 3): its mean linear colour, scaled to max 1."""
+    mean = lights.mean(dim=(-2, -1))
+    return mean / mean.amax(dim=1, keepdim=True).clamp(min=1e-12)
+
+
+def default_intrinsics(height: int, width: int, batch: int = 1, device="cpu") -> torch.Tensor:
+    """KITTI-like pinhole matrix for an image of this size: f = width * 721.5 / 1242 px, centred."""
+    f = width * 721.5377 / 1242.0
+    k = torch.tensor([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]], device=device)
+    return k.expand(batch, 3, 3)
+
+
+def flat_ground_depth(intrinsics: torch.Tensor, camera_height, batch: int, size) -> torch.Tensor:
+    """Depth (B, 1, H, W) of a level ground plane ``camera_height`` metres below the camera.
+
+    Row ``v`` below the principal point sees the ground at ``Z = f_y h / (v - c_y)``; rows at or
+    above the horizon see no ground (depth +inf: no reflection).
+    """
+    h, w = size
+    k = intrinsics.expand(batch, 3, 3) if intrinsics.ndim == 2 else intrinsics
+    v = torch.arange(h, dtype=k.dtype, device=k.device)[None, :] - k[:, 1, 2:3]
+    height = torch.as_tensor(camera_height, dtype=k.dtype, device=k.device).reshape(-1, 1)
+    z = torch.where(v > 0, k[:, 1, 1:2] * height / v.clamp(min=1e-6), torch.full((), math.inf, dtype=k.dtype))
+    return z[:, None, :, None].expand(batch, 1, h, w).contiguous()
+
+
+def rescale_intrinsics(intrinsics: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
+    """The pinhole matrix of the same camera for an image resized by ``(sx, sy)``.
+
+    Pixel centres at integer coordinates: ``f' = s f`` and ``c' = s (c + 0.5) - 0.5``.
+    """
+    k = intrinsics.clone()
+    k[..., 0, 0] *= sx
+    k[..., 1, 1] *= sy
+    k[..., 0, 2] = sx * (k[..., 0, 2] + 0.5) - 0.5
+    k[..., 1, 2] = sy * (k[..., 1, 2] + 0.5) - 0.5
+    return k
