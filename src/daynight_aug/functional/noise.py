@@ -27,9 +27,9 @@ from .color import per_sample
 EXACT_POISSON_BELOW = 64.0
 
 # Bracketing table of the exact Poisson sampler (see ``poisson``): lambda step and u bins.
-_TABLE_LAMBDA_STEP = 1.0 / 16.0
-_TABLE_U_BINS = 1024
-# Poisson(h) terms kept when shifting a tabulated CDF by h < 1/16: P(B >= 7) < 1e-12.
+_TABLE_LAMBDA_STEP = 1.0 / 32.0
+_TABLE_U_BINS = 2048
+# Poisson(h) terms kept when shifting a tabulated CDF by h < 1/32: P(B >= 7) < 1e-14.
 _SHIFT_TERMS = 7
 
 
@@ -63,9 +63,9 @@ def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tenso
 def _exact_poisson_finish(h, u, row, start, cdf_table) -> torch.Tensor:
     """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements.
 
-    ``lam = lam_j + h`` with ``0 <= h < 1/16``. Poisson(lam) is Poisson(lam_j) + Poisson(h), so
+    ``lam = lam_j + h`` with ``0 <= h < 1/32``. Poisson(lam) is Poisson(lam_j) + Poisson(h), so
     ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)`` exactly; the terms ``i >= 7`` sum to less than
-    ``h**7 / 7! < 1e-12`` and are dropped. ``F(k - i; lam_j)`` comes from the float64 table; the
+    ``h**7 / 7! < 1e-14`` and are dropped. ``F(k - i; lam_j)`` comes from the float64 table; the
     search then steps up from ``start`` (:func:`_step_up`).
     """
     h, u = h.double(), u.double()
@@ -114,8 +114,8 @@ def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float 
 
     * ``lam < exact_below``: exact in distribution, by inversion ``X = F^{-1}(U)``. The Poisson
       inverse CDF is non-decreasing in both ``U`` and ``lam``, so tabulated values at the corners
-      of the cell ``[lam_j, lam_j + 1/16] x [m/1024, (m+1)/1024]`` bracket ``X``; where they agree
-      (about 9 elements in 10) the table value is exact, elsewhere the CDF at ``lam`` is computed
+      of the cell ``[lam_j, lam_j + 1/32] x [m/2048, (m+1)/2048]`` bracket ``X``; where they agree
+      (about 95 elements in 100) the table value is exact, elsewhere the CDF at ``lam`` is computed
       from the tabulated CDF at ``lam_j`` (Poisson(lam) = Poisson(lam_j) + Poisson(lam - lam_j)) in
       float64 and the inversion finishes from the lower bracket. Exact up to the float32 grid of ``U`` (steps of ``2**-24``).
     * ``lam >= exact_below``: ``lam + sqrt(lam) * Phi^{-1}(U)``, a Gaussian whose mean and
