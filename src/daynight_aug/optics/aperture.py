@@ -121,6 +121,14 @@ def _box(lo_y, hi_y, lo_x, hi_x, n):
 # shapes
 
 
+def _prepare_defects(aperture, rng, count):
+    """Validated copy of ``aperture``, the generator and the defect count (>= 0)."""
+    count = int(count)
+    if count < 0:
+        raise ValueError(f"count: expected a non-negative int, got {count}")
+    return _check_aperture(aperture).copy(), _check_rng(rng), count
+
+
 def circular_aperture(n: int, radius: float, *, center=None) -> np.ndarray:
     """Clear circular pupil of ``radius`` pupil pixels on an ``n x n`` grid.
 
@@ -277,11 +285,7 @@ def add_dust(
     A dust disc of diameter ``d`` scatters into an Airy-like halo of radius ``1.22 n / d`` PSF
     pixels: the "glare" around a light; many discs interfering give its "shimmer" (speckle).
     """
-    a = _check_aperture(aperture).copy()
-    rng = _check_rng(rng)
-    count = int(count)
-    if count < 0:
-        raise ValueError(f"count: expected a non-negative int, got {count}")
+    a, rng, count = _prepare_defects(aperture, rng, count)
     if count == 0:
         return a
     r_lo, r_hi = _check_range(radius_range, "radius_range", lo_min=1e-3)
@@ -360,11 +364,7 @@ def add_scratches(
     A thin line diffracts into a streak perpendicular to it; a curved scratch fans its streak
     over the range of normals it sweeps.
     """
-    a = _check_aperture(aperture).copy()
-    rng = _check_rng(rng)
-    count = int(count)
-    if count < 0:
-        raise ValueError(f"count: expected a non-negative int, got {count}")
+    a, rng, count = _prepare_defects(aperture, rng, count)
     segments = int(segments)
     if segments < 1:
         raise ValueError(f"segments: expected an int >= 1, got {segments}")
