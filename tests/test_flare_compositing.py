@@ -159,7 +159,7 @@ def test_params_json_round_trip_replays():
     bp = BrightnessPeak(blob_bank())
     x = torch.rand(2, 3, 20, 30, generator=gen(9))
     out, p = bp(x, generator=gen(10), return_params=True)
-    q = BrightnessPeakParams.from_dict(json.loads(json.dumps(p.to_dict())))
+    q = BrightnessPeakParams.from_dict(json.loads(json.dumps(p.to_dict(), allow_nan=False)))
     assert q.light_mask.dtype == torch.bool and q.light_index.dtype == torch.int64
     assert torch.equal(bp.apply(x, q), out)
 

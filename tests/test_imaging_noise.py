@@ -68,7 +68,7 @@ def test_params_round_trip_through_json_replays_exactly():
     t = ImagingNoise(isp="unprocess")
     x = image()
     out, p = t(x, generator=gen(6), return_params=True)
-    q = ImagingNoiseParams.from_dict(json.loads(json.dumps(p.to_dict())))
+    q = ImagingNoiseParams.from_dict(json.loads(json.dumps(p.to_dict(), allow_nan=False)))
     assert torch.equal(t.apply(x, q), out)
     assert q.noise_seed.dtype == torch.int64 and torch.equal(q.noise_seed, p.noise_seed)
 

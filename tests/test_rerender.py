@@ -36,7 +36,7 @@ def test_reflections_light_the_road_and_params_record_the_geometry():
     assert (lit >= plain - 1e-6).all() and (lit - plain).max() > 0.01  # reflections only add light
     # replay of the resolved record, also through JSON
     assert torch.equal(bp.apply(image, q, depth=depth, intrinsics=k, camera_height=None), lit)
-    r = BrightnessPeakParams.from_dict(json.loads(json.dumps(q.to_dict())))
+    r = BrightnessPeakParams.from_dict(json.loads(json.dumps(q.to_dict(), allow_nan=False)))
     assert torch.equal(bp.apply(image, r, depth=depth, intrinsics=k, camera_height=None), lit)
 
 

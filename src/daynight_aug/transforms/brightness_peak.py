@@ -41,7 +41,8 @@ class BrightnessPeakParams(Params):
     light_depth_fraction : (B, N) each light's depth as a fraction of its limit
         ``min(scene depth at p_i, max_light_depth)`` (re-rendering).
 
-    Filled in from the depth by ``resolve`` (NaN until then, and when no depth is given):
+    Filled in from the depth by ``resolve`` (0 until then, and when no depth is given; 0 rather
+    than NaN keeps the record strict JSON):
 
     metric_scale : (B,) metres per depth unit (1 for metric depth).
     scale_fallback : (B,) bool, True where no ground was found and the depth was taken as metric.
@@ -70,8 +71,8 @@ class BrightnessPeakParams(Params):
 
     @property
     def resolved(self) -> bool:
-        """Whether the depth-dependent fields are filled in."""
-        return bool(torch.isfinite(self.metric_scale).all())
+        """Whether the depth-dependent fields are filled in (a metric scale is always > 0)."""
+        return bool((self.metric_scale > 0).all())
 
     @property
     def light_count(self) -> torch.Tensor:
@@ -244,9 +245,9 @@ class BrightnessPeak(RandomTransform):
             light_xy=light_xy[:, :n].contiguous(),
             light_mask=(slots[None, :n] < count[:, None]),
             light_depth_fraction=fraction[:, :n].contiguous(),
-            metric_scale=torch.full((b,), math.nan),
+            metric_scale=torch.zeros(b),
             scale_fallback=torch.zeros(b, dtype=torch.bool),
-            light_position=torch.full((b, n, 3), math.nan),
+            light_position=torch.zeros(b, n, 3),
         )
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
