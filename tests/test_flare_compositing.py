@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, BrightnessPeakParams
-from daynight_aug.flares import TensorBank
 from daynight_aug.functional import flare as fn
 from synthetic import blob_bank
 

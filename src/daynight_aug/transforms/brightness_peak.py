@@ -13,8 +13,9 @@ from ..functional import flare as fn
 from ..functional import geometry, shading
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
+from ..sampling import check_range, log_uniform
+from ..sampling import uniform as draw_uniform
 from .base import RandomTransform, batch_size_of
-from .imaging_noise import _check_range
 
 COLOUR_MODES = ("image", "cct")
 # The light-source blur sigma is given in pixels of a 512 px light source (Flare7K-like scale).
@@ -170,14 +171,14 @@ class BrightnessPeak(RandomTransform):
         if len(bank) == 0:
             raise ValueError("bank: expected a light-source bank with at least one image, got an empty one")
         self.bank = bank
-        self.scale_range = _check_range(scale_range, "scale_range")
-        self.intensity_range = _check_range(intensity_range, "intensity_range")
-        self.darken_range = _check_range(darken_range, "darken_range")
-        self.gamma_range = _check_range(gamma_range, "gamma_range")
-        self.brightness_range = _check_range(brightness_range, "brightness_range")
-        self.contrast_range = _check_range(contrast_range, "contrast_range")
-        self.saturation_range = _check_range(saturation_range, "saturation_range")
-        self.blur_range = _check_range(blur_range, "blur_range")
+        self.scale_range = check_range(scale_range, "scale_range")
+        self.intensity_range = check_range(intensity_range, "intensity_range")
+        self.darken_range = check_range(darken_range, "darken_range")
+        self.gamma_range = check_range(gamma_range, "gamma_range")
+        self.brightness_range = check_range(brightness_range, "brightness_range")
+        self.contrast_range = check_range(contrast_range, "contrast_range")
+        self.saturation_range = check_range(saturation_range, "saturation_range")
+        self.blur_range = check_range(blur_range, "blur_range")
         if self.darken_range[1] > 1:
             raise ValueError(f"darken_range: expected s_d <= 1 (a darkening), got {darken_range!r}")
         if colour not in COLOUR_MODES:
@@ -188,7 +189,7 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"light_resolution: expected an int >= 8, got {light_resolution}")
         self.colour, self.cct_probability = colour, float(cct_probability)
         self.light_resolution = int(light_resolution)
-        self.depth_fraction_range = _check_range(depth_fraction_range, "depth_fraction_range")
+        self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range")
         if self.depth_fraction_range[1] > 1:
             raise ValueError(f"depth_fraction_range: expected fractions in (0, 1], got {depth_fraction_range!r}")
         if not max_light_depth > 0:
@@ -214,13 +215,10 @@ class BrightnessPeak(RandomTransform):
         """Draw per-image parameters (on CPU) in a fixed order from ``generator``."""
         b = batch_size_of(batch_shape)
 
-        def uniform(lo_hi, shape=(b,)):
-            return torch.empty(shape).uniform_(*lo_hi, generator=generator)
+        def uniform(bounds, shape=(b,)):
+            return draw_uniform(bounds, shape, generator)
 
-        def log_uniform(lo_hi):
-            return torch.exp(uniform((math.log(lo_hi[0]), math.log(lo_hi[1]))))
-
-        scale, intensity = log_uniform(self.scale_range), log_uniform(self.intensity_range)
+        scale, intensity = log_uniform(self.scale_range, b, generator), log_uniform(self.intensity_range, b, generator)
         count = torch.clamp(torch.floor(intensity / scale + 0.5), min=1).long()  # paper Eq. 3
         slots = torch.arange(self.max_lights)
         light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))

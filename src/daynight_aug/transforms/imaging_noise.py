@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import torch
 
@@ -13,6 +12,7 @@ from ..functional import isp as gamma_isp
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
 from ..params import Params
+from ..sampling import check_range, log_uniform, uniform
 from .base import RandomTransform, batch_size_of
 
 NOISE_COMPOSITIONS = ("P", "N", "TL", "P+N", "P+TL")
@@ -45,16 +45,6 @@ class ImagingNoiseParams(Params):
     isp: unprocessing.UnprocessParams | None = None
 
     nested = {"isp": unprocessing.UnprocessParams}
-
-
-def _check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a (min, max) pair of numbers, got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or not positive)):
-        raise ValueError(f"{name}: expected finite min <= max{' with min > 0' if positive else ''}, got {value!r}")
-    return lo, hi
 
 
 class ImagingNoise(RandomTransform):
@@ -107,8 +97,8 @@ class ImagingNoise(RandomTransform):
         isp: str = "gamma",
         exact_poisson_below: float = fn.EXACT_POISSON_BELOW,
     ):
-        self.gain_range = _check_range(gain_range, "gain_range")
-        self.ratio_range = _check_range(ratio_range, "ratio_range")
+        self.gain_range = check_range(gain_range, "gain_range")
+        self.ratio_range = check_range(ratio_range, "ratio_range")
         if self.ratio_range[0] < 1:
             raise ValueError(f"ratio_range: expected s_n >= 1 (the image is darkened), got {ratio_range!r}")
         if noise not in NOISE_COMPOSITIONS:
@@ -135,9 +125,8 @@ class ImagingNoise(RandomTransform):
     def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> ImagingNoiseParams:
         """Draw per-sample parameters (on CPU) in a fixed order from ``generator``."""
         b = batch_size_of(batch_shape)
-        ratio = torch.empty(b).uniform_(*self.ratio_range, generator=generator)
-        log_lo, log_hi = math.log(self.gain_range[0]), math.log(self.gain_range[1])
-        gain = torch.exp(torch.empty(b, dtype=torch.float64).uniform_(log_lo, log_hi, generator=generator))
+        ratio = uniform(self.ratio_range, b, generator)
+        gain = log_uniform(self.gain_range, b, generator, torch.float64)
         camera_index = torch.randint(len(self.profiles), (b,), generator=generator)
         draw = self.profiles.sample(camera_index, gain, generator)
         isp = unprocessing.sample_unprocess_params(b, generator) if self.isp == "unprocess" else None
