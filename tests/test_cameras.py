@@ -122,5 +122,6 @@ def test_missing_field_and_bad_suffix(tmp_path):
         NoiseProfile.from_dict(data)
     with pytest.raises(ValueError, match=r"expected a .json or .toml file"):
         load_profile(tmp_path / "cam.yaml")
+    assert resolve_camera(get_camera("SonyA7S2").to_dict()) == get_camera("SonyA7S2")
     with pytest.raises(TypeError, match="camera: expected a NoiseProfile"):
         resolve_camera(3)

@@ -72,6 +72,28 @@ class Params:
         """The same record with every tensor on ``device``."""
         return self.map(lambda t: t.to(device))
 
+    @classmethod
+    def cat(cls, records) -> Params:
+        """Concatenate records along the batch dimension.
+
+        Per-item tensors that differ in their second dimension (per-light fields padded to each
+        record's own light count) are zero-padded to the largest, so padded slots read as
+        absent (mask False, zeros).
+        """
+        records = list(records)
+        if not records:
+            raise ValueError(f"{cls.__name__}.cat: expected at least one record")
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            values = [getattr(r, f.name) for r in records]
+            if values[0] is None:
+                kwargs[f.name] = None
+            elif isinstance(values[0], Params):
+                kwargs[f.name] = type(values[0]).cat(values)
+            else:
+                kwargs[f.name] = _cat_padded(values)
+        return cls(**kwargs)
+
     def map(self, fn) -> Params:
         """Apply ``fn`` to every tensor (recursively)."""
         changes = {}
@@ -82,6 +104,17 @@ class Params:
             elif isinstance(value, torch.Tensor):
                 changes[f.name] = fn(value)
         return dataclasses.replace(self, **changes)
+
+
+def _cat_padded(tensors: list[torch.Tensor]) -> torch.Tensor:
+    if tensors[0].ndim >= 2:
+        width = max(t.shape[1] for t in tensors)
+        padded = []
+        for t in tensors:
+            extra = torch.zeros((t.shape[0], width - t.shape[1], *t.shape[2:]), dtype=t.dtype, device=t.device)
+            padded.append(torch.cat([t, extra], dim=1))
+        tensors = padded
+    return torch.cat(tensors)
 
 
 def _dtype_of(value) -> torch.dtype:

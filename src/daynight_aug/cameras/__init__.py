@@ -61,11 +61,16 @@ def get_camera(name: str, profile: str = "Profile-1") -> NoiseProfile:
 
 
 def resolve_camera(camera) -> NoiseProfile:
-    """A :class:`NoiseProfile` from a profile, a built-in name, or a ``.json``/``.toml`` path."""
+    """A :class:`NoiseProfile` from a profile, its ``to_dict()``, a built-in name, or a
+    ``.json``/``.toml`` path."""
     if isinstance(camera, NoiseProfile):
         return camera
+    if isinstance(camera, dict):
+        return NoiseProfile.from_dict(camera)
     if isinstance(camera, str) and camera.lower().endswith((".json", ".toml")):
         return load_profile(camera)
     if isinstance(camera, str):
         return get_camera(camera)
-    raise TypeError(f"camera: expected a NoiseProfile, a camera name or a profile path, got {type(camera).__name__}")
+    raise TypeError(
+        f"camera: expected a NoiseProfile, a profile dict, a camera name or a profile path, got {type(camera).__name__}"
+    )

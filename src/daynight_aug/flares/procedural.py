@@ -149,6 +149,9 @@ class ProceduralBank(LightSourceBank):
         ``platformdirs.user_cache_dir("daynight-aug")/light_sources``.
     progress : bool, default True
         Show a tqdm bar while rendering (never shown when nothing is missing).
+    lazy : bool, default False
+        Render nothing at construction; each missing item is rendered when first accessed
+        (for pipelines that may never use the bank, e.g. noise-only presets).
     **render_kwargs
         Passed to :func:`~daynight_aug.optics.render_light_source` (e.g. ``wavelengths=19``,
         ``pupil_kwargs={"defocus_std": 5}``); plain JSON data only (they key the cache).
@@ -163,6 +166,7 @@ class ProceduralBank(LightSourceBank):
         seed: int = 0,
         cache_dir=None,
         progress: bool = True,
+        lazy: bool = False,
         **render_kwargs,
     ):
         count = _check_int(count, "count", 0)
@@ -183,7 +187,8 @@ class ProceduralBank(LightSourceBank):
         self.folder.mkdir(parents=True, exist_ok=True)
         self._remove_stale_temp_files()
         self._write_meta()
-        self._generate_missing(progress)
+        if not lazy:
+            self._generate_missing(progress)
 
     # -- identity --------------------------------------------------------------------------
 
@@ -296,6 +301,8 @@ class ProceduralBank(LightSourceBank):
 
     def _load(self, index: int) -> torch.Tensor:
         path = self.path(index)
+        if not path.is_file():  # a lazy bank renders each item on first use
+            return self._store(index)
         try:
             # Open the file ourselves: np.load leaks its handle when the zip is truncated.
             with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:

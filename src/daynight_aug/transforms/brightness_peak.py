@@ -206,6 +206,25 @@ class BrightnessPeak(RandomTransform):
         self.shading_scale = float(shading_scale)
         self._working: dict[tuple[int, str], torch.Tensor] = {}
 
+    def config(self) -> dict:
+        """JSON-safe constructor arguments, the bank by its description (``bank.describe()``):
+        ``BrightnessPeak(bank=flares.from_description(c.pop("bank")), **c)`` rebuilds it."""
+        ranges = ("scale", "intensity", "darken", "gamma", "brightness", "contrast", "saturation", "blur", "depth_fraction")
+        return {
+            "bank": self.bank.describe(),
+            **{f"{r}_range": list(getattr(self, f"{r}_range")) for r in ranges},
+            "colour": self.colour,
+            "cct_probability": self.cct_probability,
+            "light_resolution": self.light_resolution,
+            "max_light_depth": self.max_light_depth,
+            "k_d": self.k_d,
+            "k_s": self.k_s,
+            "shininess": self.shininess,
+            "normals": self.normals,
+            "reflection_gain": self.reflection_gain,
+            "shading_scale": self.shading_scale,
+        }
+
     @property
     def max_lights(self) -> int:
         """Largest possible ``N_F``: ``max(round(F_max / s_F_min), 1)``."""

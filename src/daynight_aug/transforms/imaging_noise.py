@@ -176,6 +176,29 @@ class ImagingNoise(RandomTransform):
             noisy = fn.quantize(noisy)
         return noisy
 
+    def config(self) -> dict:
+        """JSON-safe constructor arguments; ``ImagingNoise(**config)`` rebuilds this transform.
+
+        Built-in cameras are named; user profiles are stored whole.
+        """
+        from ..cameras import get_camera
+
+        def camera(p):
+            builtin = p.name in list_cameras() and get_camera(p.name, p.profile) == p
+            return p.name if builtin and p.profile == "Profile-1" else p.to_dict()
+
+        return {
+            "gain_range": list(self.gain_range),
+            "ratio_range": list(self.ratio_range),
+            "cameras": [camera(p) for p in self.profiles.profiles],
+            "noise": self.noise,
+            "row": self.row,
+            "quantize": self.quantize,
+            "bit_depth": self.bit_depth,
+            "isp": self.isp,
+            "exact_poisson_below": self.exact_poisson_below,
+        }
+
     def __repr__(self) -> str:
         return (
             f"ImagingNoise(gain_range={self.gain_range}, ratio_range={self.ratio_range}, "
