@@ -449,3 +449,13 @@ def test_from_description_errors():
         from_description({"type": "lens-flare-zoo"})
     with pytest.raises(TypeError, match="dict"):
         from_description(3)
+
+
+def test_lazy_procedural_bank_renders_on_first_use(tmp_path):
+    bank = ProceduralBank(count=3, cache_dir=tmp_path, progress=False, lazy=True, **TINY)
+    assert len(bank) == 3 and not bank.path(0).exists()
+    eager = ProceduralBank(count=3, cache_dir=tmp_path / "eager", progress=False, **TINY)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "unreadable" warning for a not-yet-rendered item
+        assert torch.equal(bank[2], eager[2])
+    assert bank.path(2).exists() and not bank.path(0).exists()

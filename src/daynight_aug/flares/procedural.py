@@ -187,7 +187,8 @@ class ProceduralBank(LightSourceBank):
         self.folder.mkdir(parents=True, exist_ok=True)
         self._remove_stale_temp_files()
         self._write_meta()
-        if not lazy:
+        self.lazy = bool(lazy)
+        if not self.lazy:
             self._generate_missing(progress)
 
     # -- identity --------------------------------------------------------------------------
@@ -301,7 +302,7 @@ class ProceduralBank(LightSourceBank):
 
     def _load(self, index: int) -> torch.Tensor:
         path = self.path(index)
-        if not path.is_file():  # a lazy bank renders each item on first use
+        if self.lazy and not path.is_file():  # a lazy bank renders each item on first use
             return self._store(index)
         try:
             # Open the file ourselves: np.load leaks its handle when the zip is truncated.
