@@ -24,9 +24,9 @@ def test_demo_on_the_default_photo_writes_a_labelled_sheet(tmp_path, capsys):
     out = tmp_path / "sheet.png"
     assert main(["demo", "--out", str(out), "--seed", "3", *SMALL_BANK]) == 0
     sheet = cv2.imread(str(out))
-    # 14 panels (input, 2 x BPG and BPG + ING, 2 x with and without reflections, 5 x ING) in
-    # rows of 3, each a 26 px label over a 324 px image
-    assert sheet is not None and sheet.shape == (5 * (26 + 324), 3 * 480, 3)
+    # 17 panels (input, 3 pipeline presets, 2 x BPG and BPG + ING, 2 x with and without
+    # reflections, 5 x ING) in rows of 3, each a 26 px label over a 324 px image
+    assert sheet is not None and sheet.shape == (6 * (26 + 324), 3 * 480, 3)
     assert str(out) in capsys.readouterr().out
     # panels differ from the input panel (noise was added) and between seeds
     first, second = sheet[26:350, :480].astype(int), sheet[26:350, 480:960].astype(int)

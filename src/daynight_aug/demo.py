@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from .io import to_uint8
+from .pipeline import DayToNight
 from .transforms import BrightnessPeak, ImagingNoise
 
 
@@ -71,6 +72,19 @@ def rerender_panels(image: torch.Tensor, depth, intrinsics, seed: int, bank) -> 
     return panels
 
 
+def pipeline_panels(image: torch.Tensor, seed: int, bank, depth=None, intrinsics=None) -> list[Panel]:
+    """DayToNight presets on the photo: the full paper pipeline, BPG only and ING only."""
+    aux = {} if depth is None else {"depth": depth, "intrinsics": intrinsics, "camera_height": None}
+    panels = []
+    for name, pipeline in [
+        ("DayToNight both stages", DayToNight(BrightnessPeak(bank, reflection_gain=0.2), ImagingNoise(), 1.0, 1.0, seed)),
+        ("DayToNight bpg_only", DayToNight(BrightnessPeak(bank, reflection_gain=0.2), ImagingNoise(), 1.0, 0.0, seed)),
+        ("DayToNight ing_only", DayToNight(BrightnessPeak(bank), ImagingNoise(), 0.0, 1.0, seed)),
+    ]:
+        panels.append(Panel(f"{name}, key (0, 0)", pipeline(image, key=(0, 0), **aux)))
+    return panels
+
+
 def build_panels(image: torch.Tensor, seed: int = 0, bank=None, depth=None, intrinsics=None) -> list[Panel]:
     """The demo's panels: the input, light sources (and light + noise), re-rendered reflections
     when metric ``depth`` and ``intrinsics`` are given, then sensor noise alone."""
@@ -79,7 +93,13 @@ def build_panels(image: torch.Tensor, seed: int = 0, bank=None, depth=None, intr
 
         bank = ProceduralBank()
     rerendered = rerender_panels(image, depth, intrinsics, seed, bank) if depth is not None else []
-    return [Panel("input (day)", image), *light_panels(image, seed, bank), *rerendered, *noise_panels(image, seed)]
+    return [
+        Panel("input (day)", image),
+        *pipeline_panels(image, seed, bank, depth, intrinsics),
+        *light_panels(image, seed, bank),
+        *rerendered,
+        *noise_panels(image, seed),
+    ]
 
 
 def contact_sheet(panels: list[Panel], columns: int = 3, width: int = 480) -> np.ndarray:
