@@ -13,6 +13,7 @@ before timing; building it is timed on its own line.
 from __future__ import annotations
 
 import argparse
+import os
 import dataclasses
 import tempfile
 import time
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--bank-size", type=int, default=512, help="light-source side in pixels")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
     import albumentations as A
 
     print(f"machine: {machine()}, albumentations {A.__version__}")

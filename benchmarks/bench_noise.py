@@ -12,6 +12,7 @@ the exact Poisson path).
 from __future__ import annotations
 
 import argparse
+import os
 import warnings
 
 import torch
@@ -28,6 +29,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
     import albumentations as A
 
     print(f"machine: {machine()}, albumentations {A.__version__}")

@@ -13,6 +13,7 @@ Sizes 768x256 and 1242x375, 1 and 2 threads. On a machine with CUDA, also a batc
 from __future__ import annotations
 
 import argparse
+import os
 import time
 import warnings
 
@@ -56,6 +57,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
     import albumentations as A
 
     from daynight_aug.integrations.albumentations import DayToNight as AlbuDayToNight

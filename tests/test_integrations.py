@@ -1,0 +1,246 @@
+"""Albumentations and torchvision v2 adapters: dtypes, seeding, depth routing, serialization."""
+
+import importlib
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
+
+from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise  # noqa: E402
+from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth  # noqa: E402
+from synthetic import blob_bank  # noqa: E402
+
+H, W = 48, 96
+
+
+def make_pipeline(bank=None, ing_probability=1.0):
+    return DayToNight(BrightnessPeak(blob_bank() if bank is None else bank), ImagingNoise(), 1.0, ing_probability, seed=0)
+
+
+def day_image(dtype=np.uint8, seed=0):
+    image = np.random.default_rng(seed).random((H, W, 3)) * 0.6 + 0.2
+    return (image * 255).round().astype(np.uint8) if dtype == np.uint8 else image.astype(dtype)
+
+
+def road_depth(wall_left=False):
+    """Level road 1.65 m below the camera, a wall at 30 m above the horizon; (H, W) metres."""
+    k = default_intrinsics(H, W)
+    depth = flat_ground_depth(k, 1.65, 1, (H, W))
+    depth = torch.where(torch.isfinite(depth), depth, torch.full((), 30.0)).clamp(max=30.0)
+    if wall_left:  # left-right asymmetric, so a flip is visible
+        depth[..., : W // 3] = 4.0
+    return depth[0, 0].numpy(), k[0].numpy()
+
+
+# -- Albumentations --------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def A():
+    return pytest.importorskip("albumentations")
+
+
+@pytest.fixture(scope="module")
+def adapters(A):
+    return importlib.import_module("daynight_aug.integrations.albumentations")
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_albumentations_dtype_shape_and_seeding(A, adapters, dtype):
+    transform = adapters.DayToNight(make_pipeline())
+    image = day_image(dtype)
+
+    def run(seed):
+        return A.Compose([transform], seed=seed)(image=image)["image"]
+
+    out = run(7)
+    assert out.dtype == dtype and out.shape == image.shape
+    if dtype == np.float32:
+        assert np.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+    assert np.array_equal(run(7), out)
+    assert not np.array_equal(run(8), out)
+    assert not np.array_equal(out, image)
+
+
+def test_albumentations_images_target_gives_each_image_its_own_night(A, adapters):
+    images = np.stack([day_image()] * 2)
+    out = A.Compose([adapters.DayToNight(make_pipeline())], seed=1)(images=images)["images"]
+    assert out.shape == images.shape and out.dtype == np.uint8
+    assert not np.array_equal(out[0], out[1])
+
+
+def test_albumentations_depth_through_additional_targets_reaches_bpg(A, adapters):
+    depth, k = road_depth()
+    transform = adapters.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None)
+    image = day_image(np.float32)
+    # (a transform takes its random state from the Compose built last: build each before use)
+    plain = A.Compose([transform], seed=3)(image=image)["image"]
+    lit = A.Compose([transform], additional_targets={"depth": "mask"}, seed=3)(image=image, depth=depth)["image"]
+    assert (lit >= plain - 1e-6).all() and (lit - plain).max() > 0.01  # reflections only add light
+    # intrinsics from the data dict give the same result as the constructor's
+    by_key = adapters.DayToNight(make_pipeline(ing_probability=0.0), camera_height=None)
+    keyed = A.Compose([by_key], additional_targets={"depth": "mask"}, seed=3)(image=image, depth=depth, intrinsics=k)["image"]
+    assert np.array_equal(keyed, lit)
+
+
+def test_albumentations_depth_follows_a_flip(A, adapters):
+    depth, k = road_depth(wall_left=True)
+    seen = []
+    transform = adapters.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None)
+    original_apply = transform.pipeline.apply
+
+    def spy(image, params, **aux):
+        seen.append(aux["depth"])
+        return original_apply(image, params, **aux)
+
+    transform.pipeline.apply = spy
+    compose = A.Compose([A.HorizontalFlip(p=1.0), transform], additional_targets={"depth": "mask"}, seed=0)
+    out = compose(image=day_image(), depth=depth)
+    assert np.array_equal(out["depth"], depth[:, ::-1])
+    assert torch.equal(seen[0][0, 0], torch.from_numpy(depth[:, ::-1].copy()))
+
+
+def test_albumentations_bad_depth_and_image_fail_early(A, adapters):
+    transform = adapters.DayToNight(make_pipeline(), intrinsics=default_intrinsics(H, W)[0])
+    with pytest.raises(ValueError, match="depth"):
+        A.Compose([transform], additional_targets={"depth": "mask"}, is_check_shapes=False)(image=day_image(), depth=np.ones((H, W + 1), np.float32))
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        A.Compose([transform])(image=np.zeros((H, W, 4), np.uint8))
+    with pytest.raises(TypeError, match="pipeline"):
+        adapters.DayToNight(make_pipeline(), bpg_probability=0.5)
+
+
+def test_albumentations_to_dict_from_dict_round_trip(A, adapters, tmp_path):
+    from daynight_aug.flares import ProceduralBank
+
+    bank = ProceduralBank(count=2, size=64, seed=0, cache_dir=tmp_path, progress=False, wavelengths=5)
+    depth, k = road_depth()
+    compose = A.Compose(
+        [adapters.DayToNight(make_pipeline(bank), p=0.9, intrinsics=k, camera_height=None)],
+        additional_targets={"depth": "mask"},
+    )
+    text = json.dumps(A.to_dict(compose))  # JSON-safe
+    restored = A.from_dict(json.loads(text))
+    got, want = restored.transforms[0], compose.transforms[0]
+    assert isinstance(got, adapters.DayToNight) and got.p == 0.9 and got.camera_height is None
+    assert torch.equal(got.intrinsics, want.intrinsics) and got.pipeline.to_dict() == want.pipeline.to_dict()
+    image = day_image()
+    compose.set_random_seed(5)
+    restored.set_random_seed(5)
+    assert np.array_equal(restored(image=image, depth=depth)["image"], compose(image=image, depth=depth)["image"])
+
+
+def test_albumentations_replay_reproduces_exactly(A, adapters):
+    depth, k = road_depth()
+    transform = adapters.DayToNight(make_pipeline(), intrinsics=k, camera_height=None)
+    replay = A.ReplayCompose([transform], additional_targets={"depth": "mask"})
+    image = day_image()
+    result = replay(image=image, depth=depth)
+    record = result["replay"]["transforms"][0]
+    assert record["applied"] and "daynight_params" in record["params"]
+    again = A.ReplayCompose.replay(result["replay"], image=image, depth=depth)
+    assert np.array_equal(again["image"], result["image"])
+    # a second call draws a different night; replaying the first record still gives the first
+    other = replay(image=image, depth=depth)["image"]
+    assert not np.array_equal(other, result["image"])
+    assert np.array_equal(A.ReplayCompose.replay(result["replay"], image=image, depth=depth)["image"], result["image"])
+
+
+# -- torchvision v2 ---------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tv():
+    pytest.importorskip("torchvision")
+    from torchvision import tv_tensors
+    from torchvision.transforms import v2
+
+    from daynight_aug.integrations import torchvision as adapter
+
+    return v2, tv_tensors, adapter
+
+
+def uint8_chw(seed=0):
+    return torch.from_numpy(day_image(seed=seed)).permute(2, 0, 1).contiguous()
+
+
+def test_torchvision_compose_with_to_image_and_to_dtype(tv):
+    v2, tv_tensors, adapter = tv
+    compose = v2.Compose([v2.ToImage(), v2.ToDtype(torch.float32, scale=True), adapter.DayToNight(make_pipeline())])
+    image = uint8_chw()
+    torch.manual_seed(0)
+    out = compose(image)
+    assert isinstance(out, tv_tensors.Image) and out.dtype == torch.float32 and out.shape == (3, H, W)
+    assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+    torch.manual_seed(0)
+    assert torch.equal(compose(image), out)
+    torch.manual_seed(1)
+    assert not torch.equal(compose(image), out)
+
+
+def test_torchvision_types_and_dtypes_are_preserved(tv):
+    v2, tv_tensors, adapter = tv
+    transform = adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(4))
+    image = uint8_chw()
+    out = transform(tv_tensors.Image(image))
+    assert type(out) is tv_tensors.Image and out.dtype == torch.uint8 and out.shape == image.shape
+    plain = transform(image)
+    assert type(plain) is torch.Tensor and plain.dtype == torch.uint8
+    batch = transform(tv_tensors.Image(torch.stack([image, image]).float() / 255))
+    assert batch.shape == (2, 3, H, W) and batch.dtype == torch.float32 and not torch.equal(batch[0], batch[1])
+    # the generator argument makes it reproducible without the global RNG
+    again = adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(4))
+    assert torch.equal(again(tv_tensors.Image(image)), out)
+    assert transform.last_params is not None and transform.last_params.batch_size == 2
+
+
+def test_torchvision_depth_is_flipped_with_the_image_and_reaches_the_transform(tv):
+    v2, tv_tensors, adapter = tv
+    depth_np, k = road_depth(wall_left=True)
+    depth = adapter.Depth(torch.from_numpy(depth_np)[None])
+    generator = torch.Generator()
+    transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None, generator=generator)
+    seen = []
+    original_apply = transform.pipeline.apply
+
+    def spy(image, params, **aux):
+        seen.append(aux["depth"])
+        return original_apply(image, params, **aux)
+
+    transform.pipeline.apply = spy
+    compose = v2.Compose([v2.ToImage(), v2.RandomHorizontalFlip(p=1.0), v2.ToDtype(torch.float32, scale=True), transform])
+    generator.manual_seed(2)
+    out, out_depth = compose(uint8_chw(), depth)
+    assert isinstance(out_depth, adapter.Depth) and out_depth.dtype == torch.float32
+    assert torch.equal(out_depth, depth.flip(-1))
+    assert torch.equal(seen[0][0], depth.flip(-1).as_subclass(torch.Tensor))
+    # the same as running on the flipped inputs directly, and different from running without depth
+    generator.manual_seed(2)
+    flipped = v2.ToDtype(torch.float32, scale=True)(tv_tensors.Image(uint8_chw().flip(-1)))
+    direct, _ = transform(flipped, adapter.Depth(depth.flip(-1)))
+    assert torch.equal(direct, out)
+    generator.manual_seed(2)
+    assert (transform(flipped) - out).abs().max() > 0.01
+
+
+def test_torchvision_bad_depth_fails_early(tv):
+    v2, tv_tensors, adapter = tv
+    transform = adapter.DayToNight(make_pipeline(), intrinsics=default_intrinsics(H, W)[0])
+    with pytest.raises(ValueError, match="depth"):
+        transform(tv_tensors.Image(uint8_chw()), adapter.Depth(torch.ones(1, H, W + 1)))
+
+
+# -- optional dependencies ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("module, package", [("albumentations", "albumentations"), ("torchvision", "torchvision")])
+def test_missing_package_says_what_to_install(monkeypatch, module, package):
+    monkeypatch.setitem(sys.modules, package, None)
+    monkeypatch.delitem(sys.modules, f"daynight_aug.integrations.{module}", raising=False)
+    with pytest.raises(ImportError, match=rf"daynight_aug\.integrations\.{module} needs {package}.*pip install {package}"):
+        importlib.import_module(f"daynight_aug.integrations.{module}")
