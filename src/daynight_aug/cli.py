@@ -1,4 +1,4 @@
-"""Command line: ``daynight-aug demo``."""
+"""Command line: ``daynight-aug demo`` and ``daynight-aug render``."""
 
 from __future__ import annotations
 
@@ -24,6 +24,48 @@ def _demo(args) -> int:
     return 0
 
 
+def _render(args) -> int:
+    from .flares import Flare7KBank, ProceduralBank
+    from .pipeline import DayToNight
+    from .render import DEFAULT_CAMERA_HEIGHT, load_intrinsics, render_folder
+
+    if args.depth_dir is None and (args.intrinsics or args.camera_height is not None or args.metric_depth):
+        raise ValueError("--intrinsics, --camera-height and --metric-depth only apply with --depth-dir")
+    if args.depth_dir is not None and args.intrinsics is None:
+        raise ValueError("--depth-dir needs --intrinsics FILE (the camera matrix of the images)")
+    intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
+    height = None if args.metric_depth else (DEFAULT_CAMERA_HEIGHT if args.camera_height is None else args.camera_height)
+    bank = None
+    if args.preset in ("paper", "bpg_only"):  # the other presets never place light sources
+        bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size)
+    elif args.flare7k:
+        bank = Flare7KBank(args.flare7k)
+    pipeline = DayToNight.preset(args.preset, seed=args.seed, bank=bank)
+    summary = render_folder(
+        args.input_dir, args.output_dir, pipeline, depth_dir=args.depth_dir, intrinsics=intrinsics,
+        camera_height=height, workers=args.workers, progress=not args.no_progress,
+    )
+    print(f"daynight-aug render: {summary} -> {args.output_dir}")
+    if summary.failed:
+        print("failed: " + ", ".join(path for path, _ in summary.failed), file=sys.stderr)
+    if summary.total == 0:
+        print(f"daynight-aug render: no images (png, jpg, jpeg, bmp, tif) under {args.input_dir}", file=sys.stderr)
+    return summary.exit_code
+
+
+RENDER_EPILOG = """\
+outputs: OUTPUT_DIR/<relative path of each input> (same name and extension), plus
+  pipeline.json  the pipeline (DayToNight.to_dict()), seed and depth settings of the run
+  params.jsonl   one line per rendered image: {"path", "key": [0, index], "params", "depth",
+                 "size", "source_sha256"}; daynight_aug.render.rerender(OUTPUT_DIR, path)
+                 re-renders any output exactly from them
+The key index is the image's position in the sorted list of relative paths, so results do not
+depend on --workers. Re-running resumes: images whose output and params line exist are skipped.
+Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm).
+Exit status: 0 (bad images are reported and skipped), 2 if nothing could be rendered or on a
+usage error."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="daynight-aug", description="Physically based day-to-night augmentation.")
     parser.add_argument("--version", action="version", version=f"daynight-aug {__version__}")
@@ -36,6 +78,29 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
     demo.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")
     demo.set_defaults(func=_demo)
+
+    from .pipeline import PRESETS
+
+    render = sub.add_parser(
+        "render", help="render a night copy of a folder of images (resumable, replayable)",
+        description="Render a night copy of every image under INPUT_DIR into OUTPUT_DIR.",
+        epilog=RENDER_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    render.add_argument("input_dir", type=Path, metavar="INPUT_DIR", help="folder of day images (recursive; never modified)")
+    render.add_argument("output_dir", type=Path, metavar="OUTPUT_DIR", help="where the night images go (not inside INPUT_DIR)")
+    render.add_argument("--depth-dir", type=Path, metavar="D", help="depth maps at the same relative path stem (.npy metres/up to scale, or 16-bit .png in mm)")
+    render.add_argument("--intrinsics", type=Path, metavar="FILE", help='JSON {"fx", "fy", "cx", "cy"} or a 3x3 list, pixels, for every image (required with --depth-dir)')
+    scale = render.add_mutually_exclusive_group()
+    scale.add_argument("--camera-height", type=float, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
+    scale.add_argument("--metric-depth", action="store_true", help="the depth maps are already in metres")
+    render.add_argument("--seed", type=int, default=0, help="pipeline seed (default: %(default)s)")
+    render.add_argument("--workers", type=int, default=1, help="processes; 0: one per CPU (default: %(default)s)")
+    render.add_argument("--preset", choices=PRESETS, default="paper", help="DayToNight preset (default: %(default)s)")
+    render.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")
+    render.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
+    render.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")
+    render.add_argument("--no-progress", action="store_true", help="no progress bar")
+    render.set_defaults(func=_render)
     return parser
 
 

@@ -1,0 +1,518 @@
+"""``daynight-aug render``: a night copy of a folder of images, resumable and exactly replayable.
+
+Layout
+------
+``render_folder(INPUT_DIR, OUTPUT_DIR, pipeline)`` finds every image under ``INPUT_DIR``
+(recursively; suffixes ``.png .jpg .jpeg .bmp .tif .tiff`` in any case), sorts their relative
+POSIX paths (plain string order) and renders image ``index`` of that list with the sample key
+``(0, index)``: its night depends on the pipeline seed and its position only, never on the number
+of workers or on which worker renders it. Each output goes to ``OUTPUT_DIR/<relative path>``
+(same folders, file name and extension; JPEG at OpenCV's default quality 95), written atomically
+by :func:`daynight_aug.io.save_image`. Inputs are only read; ``OUTPUT_DIR`` may not be
+``INPUT_DIR`` nor lie inside it (or the other way round).
+
+Files written in ``OUTPUT_DIR``
+-------------------------------
+``pipeline.json`` (written once, at the first run)::
+
+    {"format": "daynight-aug render 1", "version": "0.1.0", "seed": S, "epoch": 0,
+     "pipeline": DayToNight.to_dict(), "input_dir": "/abs/in", "depth_dir": "/abs/depth" | null,
+     "intrinsics": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] | null,
+     "camera_height": 1.65 | null, "metric_depth": false}
+
+``params.jsonl``: one JSON object per rendered image, appended (by the parent process only)
+after the image has been saved::
+
+    {"path": "a/b/x.png", "key": [0, index], "params": DayToNightParams.to_dict(),
+     "depth": "a/b/x.npy" | null, "size": [H, W], "source_sha256": "<hex of the input file>"}
+
+``depth`` is relative to the depth folder. Python's ``json`` writes non-finite floats as ``NaN`` /
+``Infinity`` (read back by ``json.loads``). If a path appears twice (re-rendered after its output
+went missing), the last line wins; both describe the same image.
+
+Resuming
+--------
+An image is skipped when its output file exists **and** ``params.jsonl`` has its line; anything
+else is rendered (again). A killed run leaves at most a partial last line, which the next run
+drops. A second run into the same folder must use the same pipeline configuration, seed and depth
+settings (else ``ValueError``); the input and depth folders may have moved.
+
+Depth
+-----
+With ``depth_dir``, image ``a/b/x.jpg`` takes its depth from ``depth_dir/a/b/x.npy`` (a float
+``(H, W)``, ``(1, H, W)`` or ``(H, W, 1)`` array, metres or up to scale) or, if there is none,
+``depth_dir/a/b/x.png`` (16-bit single-channel PNG in **millimetres**, ``metres = value / 1000``;
+KITTI-style ``/256`` maps must be converted). Values 0, NaN and inf are invalid (no reflection).
+The depth must have the image's size; an image without a depth map fails. ``intrinsics`` (a
+``(3, 3)`` pinhole matrix in pixels of the images) apply to every image and are required with
+depth. ``camera_height`` (metres, default 1.65) makes up-to-scale depth metric from the ground
+plane; ``camera_height=None`` means the depth is already metric.
+
+Determinism
+-----------
+Every render (in this process or in a worker) uses a pipeline rebuilt from the JSON of
+``pipeline.to_dict()`` and runs torch with one intra-op thread, so outputs are bit-identical
+whatever ``workers`` is, and :func:`rerender` reproduces any output from ``pipeline.json``, the
+stored parameters and the input (and depth) file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "PARAMS_FILE",
+    "PIPELINE_FILE",
+    "RenderSummary",
+    "find_images",
+    "load_depth",
+    "load_intrinsics",
+    "read_params",
+    "render_folder",
+    "rerender",
+]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+PARAMS_FILE = "params.jsonl"
+PIPELINE_FILE = "pipeline.json"
+FORMAT = "daynight-aug render 1"
+EPOCH = 0
+DEFAULT_CAMERA_HEIGHT = 1.65
+_DEPTH_SUFFIXES = (".npy", ".png")
+# header keys that must match when a run resumes into an existing output folder
+_MUST_MATCH = ("format", "seed", "epoch", "pipeline", "intrinsics", "camera_height", "metric_depth", "uses_depth")
+
+
+@dataclasses.dataclass
+class RenderSummary:
+    """Counts of one run: ``total`` images found, ``rendered`` now, ``skipped`` (done before),
+    ``failed`` as ``(relative path, message)`` pairs."""
+
+    total: int = 0
+    rendered: int = 0
+    skipped: int = 0
+    failed: list = dataclasses.field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        """0, unless nothing could be rendered (no images, or every image left failed): 2."""
+        if self.total == 0 or (self.failed and self.rendered == 0 and self.skipped == 0):
+            return 2
+        return 0
+
+    def __str__(self) -> str:
+        return (
+            f"rendered {self.rendered}, skipped {self.skipped} (already done), "
+            f"failed {len(self.failed)} of {self.total} image(s)"
+        )
+
+
+# -- inputs -----------------------------------------------------------------------------------
+
+
+def find_images(input_dir) -> list[str]:
+    """Sorted relative POSIX paths of the images under ``input_dir`` (recursive)."""
+    root = Path(input_dir)
+    if not root.is_dir():
+        raise ValueError(f"input_dir: not a folder: {str(root)!r}")
+    found = []
+    for folder, dirs, files in os.walk(root):
+        dirs.sort()
+        for name in files:
+            if Path(name).suffix.lower() in IMAGE_SUFFIXES and not name.startswith("."):
+                found.append((Path(folder) / name).relative_to(root).as_posix())
+    return sorted(found)
+
+
+def load_intrinsics(path) -> list[list[float]]:
+    """A JSON file holding ``{"fx", "fy", "cx", "cy"}`` or a 3x3 list -> the 3x3 matrix (lists)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"intrinsics: {str(path)!r} is not valid JSON ({error})") from None
+    if isinstance(data, dict):
+        missing = [k for k in ("fx", "fy", "cx", "cy") if k not in data]
+        if missing:
+            raise ValueError(f"intrinsics: {str(path)!r} lacks {missing}; expected {{fx, fy, cx, cy}} or a 3x3 list")
+        fx, fy, cx, cy = (data[k] for k in ("fx", "fy", "cx", "cy"))
+        data = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    return _check_intrinsics(data, f"intrinsics ({path})")
+
+
+def _check_intrinsics(matrix, name: str) -> list[list[float]]:
+    try:
+        k = np.asarray(matrix, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {matrix!r}") from None
+    if k.shape != (3, 3) or not np.isfinite(k).all():
+        raise ValueError(f"{name}: expected a finite 3x3 matrix or {{fx, fy, cx, cy}}, got {matrix!r}")
+    if not (k[0, 0] > 0 and k[1, 1] > 0):
+        raise ValueError(f"{name}: expected focal lengths fx, fy > 0 (pixels), got {k[0, 0]}, {k[1, 1]}")
+    return k.tolist()
+
+
+def find_depth(depth_dir, relative_path: str) -> str | None:
+    """Relative path (in ``depth_dir``) of the depth map of image ``relative_path``, or None."""
+    stem = Path(relative_path).with_suffix("").as_posix()
+    for suffix in _DEPTH_SUFFIXES:
+        candidate = Path(stem + suffix)
+        if (Path(depth_dir) / candidate).is_file():
+            return candidate.as_posix()
+    return None
+
+
+def load_depth(path) -> np.ndarray:
+    """``(H, W)`` float32 depth from ``.npy`` (as stored) or a 16-bit PNG in millimetres (/ 1000)."""
+    path = Path(path)
+    if path.suffix.lower() == ".npy":
+        try:
+            depth = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise ValueError(f"depth: cannot read {str(path)!r} ({error})") from None
+        if depth.ndim == 3 and 1 in (depth.shape[0], depth.shape[-1]):
+            depth = depth.reshape(depth.shape[1:] if depth.shape[0] == 1 else depth.shape[:-1])
+        if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.number):
+            raise ValueError(f"depth: expected an (H, W) numeric array in {str(path)!r}, got {depth.dtype} {depth.shape}")
+        return depth.astype(np.float32)
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise ValueError(f"depth: cannot read {str(path)!r}")
+    if raw.dtype != np.uint16 or raw.ndim != 2:
+        raise ValueError(f"depth: expected a 16-bit single-channel PNG (millimetres) in {str(path)!r}, got {raw.dtype} {raw.shape}")
+    return raw.astype(np.float32) / 1000.0
+
+
+def _sha256(path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+# -- rendering one image (shared by the parent, the workers and rerender) ---------------------
+
+
+@contextlib.contextmanager
+def _one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _build(config: dict):
+    from .pipeline import DayToNight
+
+    return DayToNight.from_dict(json.loads(json.dumps(config)))
+
+
+def _aux(header: dict, depth_dir, depth_rel, shape) -> dict:
+    if depth_rel is None:
+        return {}
+    depth = load_depth(Path(depth_dir) / depth_rel)
+    if depth.shape != tuple(shape):
+        raise ValueError(f"depth: {depth_rel} is {depth.shape[1]}x{depth.shape[0]} px, the image {shape[1]}x{shape[0]} px")
+    return {
+        "depth": torch.from_numpy(depth)[None],
+        "intrinsics": torch.tensor(header["intrinsics"], dtype=torch.float32),
+        "camera_height": header["camera_height"],
+    }
+
+
+def _render_one(pipeline, header: dict, input_dir, output_dir, depth_dir, index: int, rel: str) -> dict:
+    """Render, save, and return the params line; ``{"path", "error"}`` if the image fails."""
+    from .io import load_image, save_image, to_uint8
+
+    try:
+        source = Path(input_dir) / rel
+        sha = _sha256(source)
+        image = load_image(source)
+        depth_rel = None
+        if depth_dir is not None:
+            depth_rel = find_depth(depth_dir, rel)
+            if depth_rel is None:
+                raise ValueError(f"depth: no {Path(rel).with_suffix('').as_posix()}.npy or .png in {str(depth_dir)!r}")
+        shape = tuple(image.shape[-2:])
+        aux = _aux(header, depth_dir, depth_rel, shape)
+        key = [EPOCH, index]
+        with _one_thread():
+            night, params = pipeline(image, key=tuple(key), return_params=True, **aux)
+        save_image(Path(output_dir) / rel, to_uint8(night))
+    except Exception as error:  # noqa: BLE001 - one bad file must not stop the run
+        return {"path": rel, "error": f"{type(error).__name__}: {error}"}
+    return {"path": rel, "key": key, "params": params.to_dict(), "depth": depth_rel, "size": list(shape), "source_sha256": sha}
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(config: dict, header: dict, input_dir: str, output_dir: str, depth_dir, parent: int) -> None:
+    torch.set_num_threads(1)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    _WORKER.update(pipeline=_build(config), header=header, input_dir=input_dir, output_dir=output_dir, depth_dir=depth_dir)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A worker whose parent was killed (SIGKILL: no clean shutdown) exits instead of lingering."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)
+
+
+def _worker_render(index: int, rel: str) -> dict:
+    w = _WORKER
+    return _render_one(w["pipeline"], w["header"], w["input_dir"], w["output_dir"], w["depth_dir"], index, rel)
+
+
+# -- the run ----------------------------------------------------------------------------------
+
+
+def read_params(output_dir) -> dict[str, dict]:
+    """``{relative path: its last params line}`` from ``OUTPUT_DIR/params.jsonl`` (unparsable
+    lines, e.g. a partial last line, are ignored)."""
+    path = Path(output_dir) / PARAMS_FILE
+    lines = {}
+    if not path.exists():
+        return lines
+    with open(path, encoding="utf-8") as f:
+        for text in f:
+            try:
+                line = json.loads(text)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(line, dict) and "path" in line and "params" in line:
+                lines[line["path"]] = line
+    return lines
+
+
+def _drop_partial_line(path: Path) -> None:
+    """Cut a trailing line without its newline (a run killed while appending)."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def _check_separate(input_dir: Path, output_dir: Path) -> None:
+    a, b = input_dir.resolve(), output_dir.resolve()
+    if a == b or a in b.parents or b in a.parents:
+        raise ValueError(f"output_dir: must not be the input folder, nor inside it or hold it ({str(b)!r} vs {str(a)!r})")
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _header(pipeline, input_dir, depth_dir, intrinsics, camera_height) -> dict:
+    from . import __version__
+
+    config = json.loads(json.dumps(pipeline.to_dict()))
+    return {
+        "format": FORMAT,
+        "version": __version__,
+        "seed": config["seed"],
+        "epoch": EPOCH,
+        "pipeline": config,
+        "input_dir": str(Path(input_dir).resolve()),
+        "depth_dir": None if depth_dir is None else str(Path(depth_dir).resolve()),
+        "uses_depth": depth_dir is not None,
+        "intrinsics": intrinsics,
+        "camera_height": camera_height if depth_dir is not None else None,
+        "metric_depth": depth_dir is not None and camera_height is None,
+    }
+
+
+def render_folder(
+    input_dir,
+    output_dir,
+    pipeline,
+    depth_dir=None,
+    intrinsics=None,
+    camera_height=DEFAULT_CAMERA_HEIGHT,
+    workers: int = 1,
+    progress: bool = True,
+    log=None,
+) -> RenderSummary:
+    """Render a night copy of every image under ``input_dir`` into ``output_dir``.
+
+    Parameters
+    ----------
+    pipeline : DayToNight
+        Its bank must be describable (ProceduralBank, Flare7KBank): the run is recorded as
+        ``pipeline.to_dict()`` and every worker rebuilds it from that.
+    depth_dir : path, optional
+        Depth maps (module docstring); needs ``intrinsics``.
+    intrinsics : 3x3 matrix (nested lists, array or tensor) or a path to its JSON file
+        Pinhole matrix in pixels, shared by every image.
+    camera_height : float or None
+        Metres, to make up-to-scale depth metric; None: the depth is metric.
+    workers : int
+        Processes (1: render in this process; 0: one per CPU). Outputs do not depend on it.
+    progress : bool
+        tqdm bar (images, rate, ETA) on stderr.
+    log : file, optional
+        Where failures are reported, one line each (default ``sys.stderr``).
+
+    Returns a :class:`RenderSummary`; bad images are reported, counted and skipped.
+    """
+    from tqdm import tqdm
+
+    log = sys.stderr if log is None else log
+    input_dir, output_dir = Path(input_dir), Path(output_dir)
+    _check_separate(input_dir, output_dir)
+    rels = find_images(input_dir)
+    if depth_dir is not None:
+        depth_dir = Path(depth_dir)
+        if not depth_dir.is_dir():
+            raise ValueError(f"depth_dir: not a folder: {str(depth_dir)!r}")
+        if intrinsics is None:
+            raise ValueError("intrinsics: rendering with depth needs the camera matrix (--intrinsics FILE)")
+        if isinstance(intrinsics, (str, os.PathLike)):
+            intrinsics = load_intrinsics(intrinsics)
+        intrinsics = _check_intrinsics(intrinsics, "intrinsics")
+        if camera_height is not None and not float(camera_height) > 0:
+            raise ValueError(f"camera_height: expected metres > 0 (or None for metric depth), got {camera_height}")
+        camera_height = None if camera_height is None else float(camera_height)
+    elif intrinsics is not None:
+        raise ValueError("intrinsics: only used with a depth folder (--depth-dir)")
+    workers = (os.cpu_count() or 1) if workers == 0 else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers: expected >= 1 (or 0 for one per CPU), got {workers}")
+
+    if not rels:  # nothing to do: leave no output folder behind
+        return RenderSummary()
+    header = _header(pipeline, input_dir, depth_dir, intrinsics, camera_height)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    header_path = output_dir / PIPELINE_FILE
+    if header_path.exists():
+        previous = json.loads(header_path.read_text(encoding="utf-8"))
+        changed = [k for k in _MUST_MATCH if previous.get(k) != header[k]]
+        if changed:
+            raise ValueError(
+                f"output_dir: {str(output_dir)!r} holds a run with different settings ({', '.join(changed)}); "
+                "use a new output folder or the same settings"
+            )
+    else:
+        _write_json_atomic(header_path, header)
+
+    params_path = output_dir / PARAMS_FILE
+    _drop_partial_line(params_path)
+    done = read_params(output_dir)
+    summary = RenderSummary(total=len(rels))
+    todo = []
+    for index, rel in enumerate(rels):
+        if rel in done and (output_dir / rel).is_file():
+            summary.skipped += 1
+        else:
+            todo.append((index, rel))
+    if not todo:
+        return summary
+
+    config = header["pipeline"]
+    args = (config, header, str(input_dir), str(output_dir), None if depth_dir is None else str(depth_dir))
+    bar = tqdm(total=len(todo), unit="img", desc="render", file=sys.stderr, disable=not progress, dynamic_ncols=True)
+    with open(params_path, "a", encoding="utf-8") as record, bar:
+
+        def take(result: dict) -> None:
+            if "error" in result:
+                summary.failed.append((result["path"], result["error"]))
+                message = f"daynight-aug render: skipped {result['path']}: {result['error']}"
+                if progress and log is sys.stderr:
+                    tqdm.write(message, file=sys.stderr)
+                else:
+                    print(message, file=log)
+            else:  # the image is saved: now record it
+                record.write(json.dumps(result) + "\n")
+                record.flush()
+                summary.rendered += 1
+            bar.update(1)
+
+        if workers == 1 or len(todo) == 1:
+            pipe = _build(config)
+            for index, rel in todo:
+                take(_render_one(pipe, header, *args[2:], index, rel))
+        else:
+            _render_pool(todo, args, min(workers, len(todo)), take)
+    return summary
+
+
+def _render_pool(todo, args, workers: int, take) -> None:
+    """Render ``todo`` in ``workers`` spawned processes, at most 4 images in flight per worker."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's thread pools
+    pending = iter(todo)
+    initargs = (*args, os.getpid())
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init, initargs=initargs) as pool:
+        running = set()
+        try:
+            while True:
+                while len(running) < 4 * workers:
+                    item = next(pending, None)
+                    if item is None:
+                        break
+                    running.add(pool.submit(_worker_render, *item))
+                if not running:
+                    break
+                finished, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    take(future.result())
+        except BaseException:
+            for future in running:
+                future.cancel()
+            raise
+
+
+# -- replay -----------------------------------------------------------------------------------
+
+
+def rerender(output_dir, relative_path, input_dir=None, depth_dir=None) -> np.ndarray:
+    """Re-render output ``relative_path`` of a run exactly: HWC uint8 RGB, the array its file was
+    encoded from (equal to the decoded file for PNG, BMP and TIFF; for JPEG, encoding it again
+    gives the file's bytes).
+
+    The pipeline comes from ``OUTPUT_DIR/pipeline.json``, the parameters from the image's line in
+    ``params.jsonl``; the input (and depth) are read from the recorded folders, or from
+    ``input_dir`` / ``depth_dir`` if given (moved data). Raises ``ValueError`` if the input file
+    changed since it was rendered (SHA-256) or the image was never rendered.
+    """
+    from .io import load_image, to_uint8
+    from .pipeline import DayToNightParams
+
+    output_dir = Path(output_dir)
+    rel = Path(relative_path).as_posix()
+    header = json.loads((output_dir / PIPELINE_FILE).read_text(encoding="utf-8"))
+    line = read_params(output_dir).get(rel)
+    if line is None:
+        raise ValueError(f"relative_path: {rel!r} has no line in {str(output_dir / PARAMS_FILE)!r}")
+    source = Path(input_dir or header["input_dir"]) / rel
+    if _sha256(source) != line["source_sha256"]:
+        raise ValueError(f"relative_path: the input {str(source)!r} changed since it was rendered")
+    image = load_image(source)
+    aux = _aux(header, depth_dir or header["depth_dir"], line["depth"], tuple(image.shape[-2:]))
+    pipeline = _build(header["pipeline"])
+    params = DayToNightParams.from_dict(line["params"])
+    with _one_thread():
+        night = pipeline.apply(image, params, **aux)
+    return to_uint8(night)
