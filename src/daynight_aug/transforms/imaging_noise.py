@@ -83,6 +83,10 @@ class ImagingNoise(RandomTransform):
         curve, gamma, CCM, white balance, RGGB mosaic; noise is added per Bayer site).
     exact_poisson_below : float
         Electron count below which shot noise is exact Poisson (see ``functional.poisson``).
+    rng_device : str, optional
+        Where the noise's random numbers are drawn: None (default) on the image's device (fast
+        on GPU; CPU and CUDA then give different, statistically identical noise for the same
+        params), or ``"cpu"`` (drawn on CPU and copied: the same noise on every device).
     """
 
     def __init__(
@@ -96,6 +100,7 @@ class ImagingNoise(RandomTransform):
         bit_depth: int = 14,
         isp: str = "gamma",
         exact_poisson_below: float = fn.EXACT_POISSON_BELOW,
+        rng_device: str | None = None,
     ):
         self.gain_range = check_range(gain_range, "gain_range")
         self.ratio_range = check_range(ratio_range, "ratio_range")
@@ -116,6 +121,7 @@ class ImagingNoise(RandomTransform):
         self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
         self.bit_depth, self.isp = int(bit_depth), isp
         self.exact_poisson_below = float(exact_poisson_below)
+        self.rng_device = None if rng_device is None else str(torch.device(rng_device))
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -162,7 +168,7 @@ class ImagingNoise(RandomTransform):
         Each sample's noise comes from its own generator seeded by ``params.noise_seed``, drawn in
         the fixed order shot, read, row.
         """
-        generators = generators_from_seeds(params.noise_seed, raw_dn.device)
+        generators = generators_from_seeds(params.noise_seed, self.rng_device or raw_dn.device)
         noisy = raw_dn
         if self.noise.startswith("P"):
             noisy = fn.shot_noise(raw_dn, params.gain, generators, self.exact_poisson_below)
@@ -197,6 +203,7 @@ class ImagingNoise(RandomTransform):
             "bit_depth": self.bit_depth,
             "isp": self.isp,
             "exact_poisson_below": self.exact_poisson_below,
+            "rng_device": self.rng_device,
         }
 
     def __repr__(self) -> str:
