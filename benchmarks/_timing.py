@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import statistics
 import time
+import warnings
 
 import cv2
 import numpy as np
@@ -68,3 +70,19 @@ def demo_inputs(height: int, width: int) -> tuple[torch.Tensor, np.ndarray]:
     tensor = F.interpolate(default_photo()[None], size=(height, width), mode="bilinear", align_corners=False)
     tensor = tensor[0].clamp(0, 1)
     return tensor, (tensor.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+
+
+def start(description: str, configure=None):
+    """Parse ``--seconds`` (and what ``configure(parser)`` adds), import Albumentations without
+    its online update check, print the machine; returns ``(args, albumentations)``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
+    if configure is not None:
+        configure(parser)
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+    import albumentations
+
+    print(f"machine: {machine()}, albumentations {albumentations.__version__}")
+    return args, albumentations

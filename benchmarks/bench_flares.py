@@ -12,16 +12,13 @@ before timing; building it is timed on its own line.
 
 from __future__ import annotations
 
-import argparse
-import os
 import dataclasses
 import tempfile
 import time
-import warnings
 
 import torch
 
-from _timing import demo_inputs, images_per_second, machine, print_table, set_threads
+from _timing import demo_inputs, images_per_second, print_table, set_threads, start
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
@@ -55,20 +52,15 @@ def road_scene(height: int, width: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
-    parser.add_argument("--bank-size", type=int, default=512, help="light-source side in pixels")
-    args = parser.parse_args()
-    warnings.filterwarnings("ignore")
-    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
-    import albumentations as A
+    def options(parser):
+        parser.add_argument("--bank-size", type=int, default=512, help="light-source side in pixels")
 
-    print(f"machine: {machine()}, albumentations {A.__version__}")
+    args, A = start(__doc__.splitlines()[0], options)
     set_threads(1)
     with tempfile.TemporaryDirectory() as cold:
-        start = time.perf_counter()
+        began = time.perf_counter()
         ProceduralBank(count=2, size=args.bank_size, cache_dir=cold, progress=False)
-        per_item = (time.perf_counter() - start) / 2
+        per_item = (time.perf_counter() - began) / 2
     print(f"procedural bank: {per_item:.2f} s per {args.bank_size}px light source to render (1 thread), once, then cached")
     bank = ProceduralBank(size=args.bank_size)
     for h, w in SIZES:

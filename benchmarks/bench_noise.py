@@ -11,13 +11,10 @@ the exact Poisson path).
 
 from __future__ import annotations
 
-import argparse
-import os
-import warnings
 
 import torch
 
-from _timing import demo_inputs, images_per_second, machine, print_table, set_threads
+from _timing import demo_inputs, images_per_second, print_table, set_threads, start
 
 from daynight_aug import ImagingNoise
 
@@ -25,14 +22,7 @@ SIZES = [(256, 768), (375, 1242)]
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
-    args = parser.parse_args()
-    warnings.filterwarnings("ignore")
-    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
-    import albumentations as A
-
-    print(f"machine: {machine()}, albumentations {A.__version__}")
+    args, A = start(__doc__.splitlines()[0])
     for h, w in SIZES:
         tensor, uint8 = demo_inputs(h, w)
         for threads in (1, 2):

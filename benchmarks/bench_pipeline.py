@@ -12,14 +12,11 @@ Sizes 768x256 and 1242x375, 1 and 2 threads. On a machine with CUDA, also a batc
 
 from __future__ import annotations
 
-import argparse
-import os
 import time
-import warnings
 
 import torch
 
-from _timing import demo_inputs, images_per_second, machine, print_table, set_threads
+from _timing import demo_inputs, images_per_second, print_table, set_threads, start
 from bench_flares import road_scene
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
@@ -53,16 +50,9 @@ def gpu_batch(bank, seconds: float) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=1.0, help="timed seconds per row")
-    args = parser.parse_args()
-    warnings.filterwarnings("ignore")
-    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
-    import albumentations as A
-
+    args, A = start(__doc__.splitlines()[0])
     from daynight_aug.integrations.albumentations import DayToNight as AlbuDayToNight
 
-    print(f"machine: {machine()}, albumentations {A.__version__}")
     bank = ProceduralBank()
     chain = A.Compose([A.RandomSunFlare(p=1.0), A.ISONoise(p=1.0), A.RandomBrightnessContrast(p=1.0)])
     for h, w in SIZES:

@@ -105,6 +105,22 @@ class DayToNight:
         bpg = BrightnessPeak(ProceduralBank(lazy=True) if bank is None else bank)  # never fires
         return cls(bpg, ImagingNoise(noise=noise), 0.0, 1.0, seed)
 
+    @classmethod
+    def from_any(cls, pipeline=None, **kwargs) -> DayToNight:
+        """A pipeline from a ``DayToNight``, its :meth:`to_dict`, or (None) constructor kwargs.
+
+        The adapters' constructors take any of the three.
+        """
+        if pipeline is None:
+            return cls(**kwargs)
+        if kwargs:
+            raise TypeError(f"DayToNight: pass either pipeline or pipeline kwargs, got both (pipeline and {sorted(kwargs)})")
+        if isinstance(pipeline, dict):
+            return cls.from_dict(pipeline)
+        if not isinstance(pipeline, cls):
+            raise TypeError(f"pipeline: expected a daynight_aug.DayToNight, its to_dict(), or None, got {type(pipeline).__name__}")
+        return pipeline
+
     # -- randomness -------------------------------------------------------------------------------
 
     def generator_for(self, key) -> list[torch.Generator]:

@@ -42,7 +42,6 @@ JSON (``A.save`` fails); use a ``ProceduralBank`` or ``Flare7KBank`` to save to 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
 
 from . import missing
 
@@ -119,15 +118,7 @@ class DayToNight(ImageOnlyTransform):
         unknown = sorted(set(pipeline_kwargs) - set(_PIPELINE_ARGS))
         if unknown:
             raise TypeError(f"DayToNight: unexpected keyword argument(s) {unknown}; pipeline kwargs are {list(_PIPELINE_ARGS)}")
-        if pipeline is None:
-            pipeline = _pipeline.DayToNight(**pipeline_kwargs)
-        elif pipeline_kwargs:
-            raise TypeError(f"DayToNight: pass either pipeline or pipeline kwargs, got both (pipeline and {sorted(pipeline_kwargs)})")
-        elif isinstance(pipeline, Mapping):
-            pipeline = _pipeline.DayToNight.from_dict(pipeline)
-        elif not isinstance(pipeline, _pipeline.DayToNight):
-            raise TypeError(f"pipeline: expected a daynight_aug.DayToNight, its to_dict(), or None, got {type(pipeline).__name__}")
-        self.pipeline = pipeline
+        self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
         self.intrinsics = None if intrinsics is None else _matrix(intrinsics, "intrinsics")
         self.camera_height = None if camera_height is None else float(camera_height)
         self.flat_ground = bool(flat_ground)

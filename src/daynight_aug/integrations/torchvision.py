@@ -85,15 +85,7 @@ class DayToNight(v2.Transform):
 
     def __init__(self, pipeline=None, *, intrinsics=None, camera_height: float | None = 1.65, flat_ground: bool = False, generator: torch.Generator | None = None, **pipeline_kwargs):
         super().__init__()
-        if pipeline is None:
-            pipeline = _pipeline.DayToNight(**pipeline_kwargs)
-        elif pipeline_kwargs:
-            raise TypeError(f"DayToNight: pass either pipeline or pipeline kwargs, got both (pipeline and {sorted(pipeline_kwargs)})")
-        elif isinstance(pipeline, dict):
-            pipeline = _pipeline.DayToNight.from_dict(pipeline)
-        elif not isinstance(pipeline, _pipeline.DayToNight):
-            raise TypeError(f"pipeline: expected a daynight_aug.DayToNight, its to_dict(), or None, got {type(pipeline).__name__}")
-        self.pipeline = pipeline
+        self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
         self.intrinsics = None if intrinsics is None else torch.as_tensor(intrinsics, dtype=torch.float32)
         if self.intrinsics is not None and self.intrinsics.shape[-2:] != (3, 3):
             raise ValueError(f"intrinsics: expected a (3, 3) or (B, 3, 3) camera matrix in pixels, got shape {tuple(self.intrinsics.shape)}")
