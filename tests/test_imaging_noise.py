@@ -175,7 +175,7 @@ def test_cpu_rng_device_is_the_default_result_on_cpu():
         (torch.rand(2, 4, 8, 8), ValueError, "image: expected 3 colour channels"),
         (torch.rand(8, 8), ValueError, r"image: expected shape \(3, H, W\) or \(B, 3, H, W\)"),
         (torch.full((1, 3, 4, 4), float("nan")), ValueError, "image: expected finite values"),
-        (torch.full((1, 3, 4, 4), 1.5), ValueError, r"image: expected values in \[0, 1\]"),
+        (torch.full((1, 3, 4, 4), 1.6), ValueError, r"image: expected values in \[0, 1\]"),  # beyond resampling overshoot
         (torch.zeros(1, 3, 4, 4, dtype=torch.uint8), TypeError, "image: expected a floating-point tensor"),
         ([[0.5]], TypeError, "image: expected a torch.Tensor"),
     ],

@@ -455,7 +455,7 @@ def _params(b=1):
         (torch.zeros(1, 3, 4, 4, dtype=torch.int64), TypeError, ["image", "floating", "int64"]),
         (torch.zeros(1, 4, 4, 4), ValueError, ["image", "3 colour channels", "(1, 4, 4, 4)"]),
         (torch.zeros(4, 4), ValueError, ["image", "(B, 3, H, W)", "(4, 4)"]),
-        (torch.full((1, 3, 4, 4), 1.5), ValueError, ["image", "[0, 1]", "1.5"]),
+        (torch.full((1, 3, 4, 4), 1.6), ValueError, ["image", "[0, 1]", "1.6"]),  # beyond resampling overshoot
         (torch.full((1, 3, 4, 4), float("nan")), ValueError, ["image", "NaN"]),
     ],
 )

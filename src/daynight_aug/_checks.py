@@ -6,9 +6,35 @@ without reading the source.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import numbers
+import operator
+import os
+from collections.abc import Mapping
+
 import torch
 
 FLOAT_DTYPES = (torch.float32, torch.float64, torch.float16, torch.bfloat16)
+
+# How far outside [0, 1] an image may lie and still be accepted (then clamped to [0, 1]).
+# Resampling a [0, 1] image with a kernel that has negative lobes overshoots it. Measured on
+# float32 images (skimage's astronaut, chelsea, coffee, rocket, checkerboard and text photos; a
+# random binary image and a one-pixel checkerboard), 40 random crops to 96 x 160 each:
+#
+#   resampling                                     photos              worst-case patterns
+#   bilinear, area (torchvision v2, OpenCV)        2.4e-7 (rounding)   1.2e-7
+#   bicubic, torchvision v2 (antialias on / off)   0.105 / 0.187       0.286 / 0.444
+#   cubic, Albumentations / OpenCV                 0.172               0.442
+#   Lanczos-4, Albumentations / OpenCV             0.203               0.789
+#
+# Bicubic (Keys, a = -0.75, as torch and OpenCV use) is bounded: the negative taps of one axis
+# sum to at most 3/16 (at phase 1/2), so a separable 2-D pass lies in
+# [-2 (19/16)(3/16), (19/16)^2 + (3/16)^2] = [-0.4453, 1.4453]. The tolerance covers every
+# bilinear and bicubic output (and bfloat16 rounding) with a margin; Lanczos ringing on fine
+# one-pixel patterns can exceed it. Values further out are refused: they are not overshoot but
+# another encoding (0-255 floats, [-1, 1] or mean/std-normalised images).
+RESAMPLING_TOLERANCE = 0.5
 
 
 def check_tensor(value, name: str) -> torch.Tensor:
@@ -24,19 +50,21 @@ def check_tensor(value, name: str) -> torch.Tensor:
 
 
 def check_image(image, name: str = "image") -> tuple[torch.Tensor, bool]:
-    """Validate an sRGB-encoded image and return it batched.
+    """Validate an sRGB-encoded image and return it batched, resampling overshoot clamped.
 
     Parameters
     ----------
     image : torch.Tensor
-        Shape ``(3, H, W)`` or ``(B, 3, H, W)``, floating point, values in [0, 1], finite.
+        Shape ``(3, H, W)`` or ``(B, 3, H, W)`` with ``B >= 1``, floating point, finite, values in
+        [0, 1]; values up to :data:`RESAMPLING_TOLERANCE` outside (bicubic overshoot) are clamped.
     name : str
         Argument name used in error messages.
 
     Returns
     -------
     batched : torch.Tensor
-        Shape ``(B, 3, H, W)`` (a view; no copy).
+        Shape ``(B, 3, H, W)``: a view of ``image`` when its values lie in [0, 1], else a clamped
+        copy (the input is never changed).
     was_unbatched : bool
         True when the input had no batch dimension.
     """
@@ -52,31 +80,164 @@ def check_image(image, name: str = "image") -> tuple[torch.Tensor, bool]:
             f"{name}: expected 3 colour channels in dimension {image.ndim - 3}, "
             f"got shape {tuple(image.shape)}"
         )
+    if batched.shape[0] == 0:
+        raise ValueError(f"{name}: expected a batch of at least one image, got shape {tuple(image.shape)}")
     if batched.shape[-1] == 0 or batched.shape[-2] == 0:
         raise ValueError(f"{name}: expected a non-empty image, got shape {tuple(image.shape)}")
-    check_unit_range(batched, name)
-    return batched, was_unbatched
+    return clamp_unit_range(batched, name), was_unbatched
 
 
-def check_unit_range(value: torch.Tensor, name: str) -> None:
-    """Raise ``ValueError`` unless every element is finite and in [0, 1].
+def clamp_unit_range(value: torch.Tensor, name: str) -> torch.Tensor:
+    """``value`` if it lies in [0, 1]; clamped to [0, 1] if within :data:`RESAMPLING_TOLERANCE`.
 
-    One ``aminmax`` pass: NaN and Inf fail the range comparison too.
+    Raises ``ValueError`` for NaN or Inf and for values further outside. One ``aminmax`` pass
+    (and one host sync); the clamp makes a copy only when needed.
+    """
+    lo, hi = check_finite(value, name, "in [0, 1]")
+    if lo >= 0.0 and hi <= 1.0:
+        return value
+    if lo >= -RESAMPLING_TOLERANCE and hi <= 1.0 + RESAMPLING_TOLERANCE:
+        return value.clamp(0.0, 1.0)
+    raise ValueError(
+        f"{name}: expected values in [0, 1] (resampling overshoot of up to {RESAMPLING_TOLERANCE} "
+        f"outside is clamped), got range [{lo:.9g}, {hi:.9g}]"
+    )
+
+
+def check_finite(value: torch.Tensor, name: str, expected: str = "") -> tuple[float, float]:
+    """Raise ``ValueError`` if ``value`` holds NaN or Inf; return its ``(min, max)``.
+
+    One ``aminmax`` pass: NaN propagates into both, Inf into one. ``expected`` adds to the
+    message what else was expected (e.g. ``"in [0, 1]"``). An empty tensor gives ``(0.0, 0.0)``.
     """
     if value.numel() == 0:
+        return 0.0, 0.0
+    lo, hi = (float(v) for v in torch.aminmax(value.detach()))
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        kind = "NaN" if math.isnan(lo) or math.isnan(hi) else "Inf"
+        raise ValueError(f"{name}: expected finite values{' ' + expected if expected else ''}, got {kind}")
+    return lo, hi
+
+
+def check_int(value, name: str, low: int | None = None, high: int | None = None) -> int:
+    """An ``int`` from a Python, numpy or one-element torch integer, within ``[low, high]``.
+
+    Floats (even integral ones such as ``2.0``), strings and bools raise ``TypeError``: nothing is
+    truncated or parsed silently. Out-of-range values raise ``ValueError`` stating the range.
+    """
+    if isinstance(value, bool) or (isinstance(value, torch.Tensor) and value.dtype == torch.bool):
+        raise TypeError(f"{name}: expected an int, got bool {value!r}")
+    try:
+        number = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name}: expected an int, got {type(value).__name__} {value!r}") from None
+    if (low is not None and number < low) or (high is not None and number > high):
+        lo = "-inf" if low is None else _int_text(low)
+        hi = "inf" if high is None else _int_text(high)
+        raise ValueError(f"{name}: expected an int in [{lo}, {hi}], got {number}")
+    return number
+
+
+def _int_text(n: int) -> str:
+    """``n`` as written in messages: large powers of two (minus one) as ``2**k`` (``- 1``)."""
+    for text, k in ((f"2**{(n + 1).bit_length() - 1} - 1", n + 1), (f"2**{n.bit_length() - 1}", n)):
+        if k > 2**16 and k & (k - 1) == 0:
+            return text
+    return str(n)
+
+
+def check_probability(value, name: str) -> float:
+    """A ``float`` in [0, 1] from a real number; ``TypeError`` for other types (bools included)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a probability (a real number in [0, 1]), got {type(value).__name__} {value!r}")
+    p = float(value)
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"{name}: expected a probability in [0, 1], got {p!r}")
+    return p
+
+
+def check_bank(bank, name: str = "bank") -> None:
+    """Raise ``TypeError`` unless ``bank`` looks like a light-source bank (``len(bank)`` and
+    ``bank[i]``), naming the usual mix-ups: a folder path, or a tensor of light sources."""
+    if isinstance(bank, (str, bytes, os.PathLike)):
+        raise TypeError(
+            f"{name}: expected a light-source bank, got the path {bank!r}; "
+            "for a Flare7K folder pass daynight_aug.flares.Flare7KBank(path)"
+        )
+    if isinstance(bank, torch.Tensor):
+        raise TypeError(
+            f"{name}: expected a light-source bank, got a tensor of shape {tuple(bank.shape)}; "
+            "wrap (N, 3, S, S) linear light sources in daynight_aug.flares.TensorBank(...)"
+        )
+    if not (hasattr(type(bank), "__len__") and hasattr(type(bank), "__getitem__")):
+        raise TypeError(
+            f"{name}: expected a light-source bank (len(bank) and bank[i] -> a (3, S, S) tensor, e.g. "
+            f"daynight_aug.flares.ProceduralBank()), got {type(bank).__name__}"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Interval:
+    """Allowed values of a parameter: finite numbers from ``low`` to ``high``.
+
+    ``open_low`` / ``open_high`` exclude the bound itself; ``str()`` gives the usual notation.
+    """
+
+    low: float = -math.inf
+    high: float = math.inf
+    open_low: bool = False
+    open_high: bool = False
+
+    def holds(self, values: torch.Tensor) -> torch.Tensor:
+        """Boolean mask of the elements inside the interval (NaN and Inf are outside)."""
+        inside = torch.isfinite(values) if values.is_floating_point() else torch.ones_like(values, dtype=torch.bool)
+        if self.low > -math.inf:
+            inside &= values > self.low if self.open_low else values >= self.low
+        if self.high < math.inf:
+            inside &= values < self.high if self.open_high else values <= self.high
+        return inside
+
+    def __str__(self) -> str:
+        left = "(" if self.open_low or self.low == -math.inf else "["
+        right = ")" if self.open_high or self.high == math.inf else "]"
+        return f"{left}{self.low:g}, {self.high:g}{right}"
+
+
+POSITIVE = Interval(0.0, open_low=True)
+NON_NEGATIVE = Interval(0.0)
+FINITE = Interval()
+UNIT = Interval(0.0, 1.0)
+
+
+def check_values(checks: Mapping[str, tuple[torch.Tensor, Interval]]) -> None:
+    """Raise ``ValueError`` naming the first argument (key of ``checks``, e.g. ``"params.gain"``)
+    with a value outside its interval, with the value and its index.
+
+    Meant for parameters and records (``(B,)`` or ``(B, N)`` tensors): one host sync for all.
+    """
+    if not checks:
         return
-    lo, hi = torch.aminmax(value.detach())
-    lo, hi = float(lo), float(hi)
-    if not (lo >= 0.0 and hi <= 1.0):
-        if not torch.isfinite(value).all():
-            raise ValueError(f"{name}: expected finite values in [0, 1], got NaN or Inf")
-        raise ValueError(f"{name}: expected values in [0, 1], got range [{lo:.4g}, {hi:.4g}]")
+    flags = [interval.holds(values).all() for values, interval in checks.values()]
+    device = flags[0].device
+    ok = torch.stack([f.to(device) for f in flags]).tolist()
+    for (name, (values, interval)), good in zip(checks.items(), ok):
+        if not good:
+            index = torch.nonzero(~interval.holds(values))[0].tolist()
+            value = values[tuple(index)].item()
+            at = f" at index {index}" if index else ""
+            raise ValueError(f"{name}: expected finite values in {interval}, got {value:.9g}{at}")
 
 
-def check_finite(value: torch.Tensor, name: str) -> None:
-    """Raise ``ValueError`` if ``value`` holds NaN or Inf."""
-    if not torch.isfinite(value).all():
-        raise ValueError(f"{name}: expected finite values, got NaN or Inf")
+def check_parameter(value, name: str, interval: Interval) -> None:
+    """A scalar or per-sample parameter (number, sequence or tensor): every value in ``interval``."""
+    if isinstance(value, torch.Tensor):
+        values = value
+    else:
+        try:
+            values = torch.as_tensor(value, dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError):
+            raise TypeError(f"{name}: expected a number, a sequence of numbers or a tensor, got {type(value).__name__} {value!r}") from None
+    check_values({name: (values, interval)})
 
 
 def as_batch_param(value, batch: int, name: str, device, dtype=torch.float32) -> torch.Tensor:

@@ -12,9 +12,17 @@ from collections.abc import Sequence
 
 import torch
 
+from ._checks import check_int
+
 Generators = torch.Generator | Sequence[torch.Generator] | None
 
 _SEED_HIGH = 2**62  # seeds drawn in [0, 2**62): exact in int64 and in JSON numbers as Python ints
+SEED_MAX = 2**64 - 1  # torch.Generator.manual_seed takes any unsigned 64-bit integer
+
+
+def check_seed(value, name: str = "seed") -> int:
+    """A user seed as an ``int`` in ``[0, 2**64 - 1]``; non-integers raise ``TypeError``."""
+    return check_int(value, name, 0, SEED_MAX)
 
 
 def draw_seeds(batch_size: int, generator: torch.Generator | None = None) -> torch.Tensor:
