@@ -197,3 +197,41 @@ def test_noise_ops_shapes_dtypes_finiteness_determinism(shape, level, gain, seed
         assert a.shape == raw.shape and a.dtype == raw.dtype
         assert torch.isfinite(a).all()
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize(
+    "call, error, message",
+    [
+        (lambda: F.poisson(torch.tensor([math.nan, 1.0])), ValueError, "lam: expected finite values, got NaN"),
+        (lambda: F.poisson(torch.tensor([math.inf])), ValueError, "lam: expected finite values, got Inf"),
+        (lambda: F.poisson(torch.ones(3), exact_below=4096), ValueError, r"exact_below: expected a threshold in \(0, 256\]"),
+        (lambda: F.poisson(torch.ones(3), exact_below=math.nan), ValueError, "exact_below"),
+        (lambda: F.poisson([1.0, 2.0]), TypeError, "lam: expected a torch.Tensor"),
+        (lambda: F.shot_noise(torch.tensor([math.nan]), 0.5), ValueError, "raw_dn: expected finite values"),
+        (lambda: F.shot_noise(torch.ones(2, 3), torch.tensor([0.5, math.nan])), ValueError, r"gain: expected finite values in \(0, inf\), got nan at index \[1\]"),
+        (lambda: F.shot_noise(torch.ones(3), -1.0), ValueError, "gain: .* got -1"),
+        (lambda: F.read_noise(torch.ones(3), math.nan), ValueError, "scale: expected finite values"),
+        (lambda: F.read_noise(torch.ones(3), -2.0, 0.1), ValueError, r"scale: expected finite values in \[0, inf\)"),
+        (lambda: F.read_noise(torch.ones(3), 2.0, math.inf), ValueError, "tukey_lambda: expected finite values"),
+        (lambda: F.read_noise(torch.ones(3), "2"), TypeError, "scale: expected a number"),
+        (lambda: F.row_noise(torch.ones(2, 4, 4), torch.tensor([1.0, math.nan])), ValueError, "scale: .* got nan"),
+        (lambda: F.tukey_lambda_quantile(torch.tensor([0.0, 0.5]), 0.1), ValueError, r"u: expected finite values in \(0, 1\)"),
+        (lambda: F.tukey_lambda_quantile(torch.tensor([0.5]), math.nan), ValueError, "lam: expected finite values"),
+        (lambda: F.rgb_to_dark_raw(torch.full((1, 3, 2, 2), math.nan), 100.0), ValueError, "image: expected finite values"),
+        (lambda: F.rgb_to_dark_raw(torch.rand(1, 3, 2, 2), 0.0), ValueError, r"ratio: expected finite values in \(0, inf\)"),
+        (lambda: F.dark_raw_to_rgb(torch.full((1, 3, 2, 2), math.inf), 100.0), ValueError, "raw_dn: expected finite values, got Inf"),
+        (lambda: F.dark_raw_to_rgb(torch.ones(1, 3, 2, 2), 100.0, g_n=math.nan), ValueError, "g_n: "),
+        (lambda: F.white_level("14"), TypeError, "bit_depth: expected an int, got str"),
+        (lambda: F.white_level(14.5), TypeError, "bit_depth: expected an int, got float"),
+    ],
+)
+def test_functional_ops_refuse_nan_inf_and_bad_parameters(call, error, message):
+    with pytest.raises(error, match=message):
+        call()
+
+
+def test_the_largest_exact_threshold_works():
+    from daynight_aug.functional.noise import MAX_EXACT_POISSON_BELOW
+
+    x = F.poisson(torch.full((1000,), 200.0), gen(30), exact_below=MAX_EXACT_POISSON_BELOW)
+    assert torch.equal(x, x.round()) and abs(x.mean().item() - 200) < Z * math.sqrt(200 / 1000)

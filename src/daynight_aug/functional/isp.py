@@ -13,12 +13,16 @@ and the way back (paper's output equation with ELD's placement of the digital ga
     I' = clip(s_n * R' / s_bit, 0, 1) ** g_n
 
 The fuller inverse ISP of Brooks et al. (2019) lives in :mod:`daynight_aug.functional.unprocess`.
+
+The public functions validate their inputs (NaN/Inf, ranges); :class:`~daynight_aug.ImagingNoise`,
+which validated its image and record, calls the private ``_rgb_to_dark_raw`` / ``_dark_raw_to_rgb``.
 """
 
 from __future__ import annotations
 
 import torch
 
+from .._checks import POSITIVE, check_finite, check_int, check_parameter, check_tensor, clamp_unit_range
 from .color import per_sample, safe_pow
 
 G_N = 1 / 2.2
@@ -27,10 +31,16 @@ _FLOOR = 1e-12
 
 
 def white_level(bit_depth: int) -> float:
-    """``s_bit = 2**bit_depth - 1`` (DN), the quantisation factor of the paper."""
-    if not 1 <= int(bit_depth) <= 24:
-        raise ValueError(f"bit_depth: expected an integer in [1, 24], got {bit_depth}")
-    return float(2 ** int(bit_depth) - 1)
+    """``s_bit = 2**bit_depth - 1`` (DN), the quantisation factor of the paper.
+
+    ``bit_depth`` is an int in [1, 24] (``TypeError`` for floats and strings).
+    """
+    return float(2 ** check_int(bit_depth, "bit_depth", 1, 24) - 1)
+
+
+def _check_isp_args(ratio, g_n) -> None:
+    check_parameter(ratio, "ratio", POSITIVE)
+    check_parameter(g_n, "g_n", POSITIVE)
 
 
 def rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
@@ -39,9 +49,11 @@ def rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float 
     Parameters
     ----------
     image : torch.Tensor
-        Gamma-encoded image in [0, 1], shape ``(B, C, H, W)``.
+        Gamma-encoded image in [0, 1], shape ``(B, C, H, W)``; finite (resampling overshoot
+        slightly outside [0, 1] is clamped, see :func:`daynight_aug._checks.clamp_unit_range`).
     ratio : float or torch.Tensor
-        Light scale factor ``s_n`` (dimensionless, >= 1), scalar or per-sample ``(B,)``.
+        Light scale factor ``s_n`` (dimensionless, finite, > 0; >= 1 darkens), scalar or
+        per-sample ``(B,)``.
     bit_depth : int
         Sensor bit depth; white level ``2**bit_depth - 1`` DN.
     g_n : float
@@ -52,6 +64,12 @@ def rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float 
     torch.Tensor
         Raw values in DN, ``[0, s_bit / s_n]``, same shape and dtype as ``image``.
     """
+    check_tensor(image, "image")
+    _check_isp_args(ratio, g_n)
+    return _rgb_to_dark_raw(clamp_unit_range(image, "image"), ratio, bit_depth, g_n)
+
+
+def _rgb_to_dark_raw(image: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
     s_bit = white_level(bit_depth)
     return safe_pow(image, 1.0 / g_n, _FLOOR) * (s_bit / per_sample(ratio, image))
 
@@ -62,7 +80,15 @@ def dark_raw_to_rgb(raw_dn: torch.Tensor, ratio, bit_depth: int = 14, g_n: float
     The digital gain ``s_n`` multiplies the whole (noisy) raw frame, as in ELD; see
     ``docs/noise.md`` for why the paper's printed ``(s_n R + K N_p + N_read) / s_bit`` is not used.
     Values below 0 DN (read noise) clip to black; the power has a floor of 1e-12 so its log stays finite.
+    ``raw_dn`` must be finite; ``ratio`` and ``g_n`` finite and > 0.
     """
+    check_tensor(raw_dn, "raw_dn")
+    check_finite(raw_dn, "raw_dn")
+    _check_isp_args(ratio, g_n)
+    return _dark_raw_to_rgb(raw_dn, ratio, bit_depth, g_n)
+
+
+def _dark_raw_to_rgb(raw_dn: torch.Tensor, ratio, bit_depth: int = 14, g_n: float = G_N) -> torch.Tensor:
     s_bit = white_level(bit_depth)
     linear = torch.clamp(raw_dn * (per_sample(ratio, raw_dn) / s_bit), 0.0, 1.0)
     return torch.clamp(safe_pow(linear, g_n, _FLOOR), 0.0, 1.0)

@@ -10,21 +10,31 @@ The noise model (ELD Eq. 1-6, paper Eq. 8-9)::
     R' = K * Poisson(R / K) + N_read + N_row,  then quantised to integer DN
 
 with system gain ``K`` in DN per electron.
+
+Inputs are validated here, at the public functions: NaN/Inf raw values or means, and non-finite
+or out-of-range parameters, raise ``ValueError`` naming the argument. The transforms, which
+validate their records once, call the private ``_read_noise`` / ``_row_noise`` directly.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import numbers
 
 import numpy as np
 import torch
 from scipy import stats
 
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, Interval, check_finite, check_parameter, check_tensor, check_values
 from .._rng import Generators, normal, uniform
 from .color import per_sample
 
 EXACT_POISSON_BELOW = 64.0
+# Largest supported ``exact_below``: its tables take 2.2 s to build and 63 MiB per process and
+# device (64: 0.5 s, 11 MiB; they grow as threshold**1.5). Above it the Gaussian regime's only
+# error, the Poisson skewness 1/sqrt(lam), is below 1/16.
+MAX_EXACT_POISSON_BELOW = 256.0
 
 # Bracketing table of the exact Poisson sampler (see ``poisson``): lambda step and u bins.
 _TABLE_LAMBDA_STEP = 1.0 / 32.0
@@ -107,6 +117,18 @@ def _step_up(k, pmf, cdf, lam, u, width: int = 1) -> torch.Tensor:
     return out
 
 
+def check_exact_below(value, name: str = "exact_below") -> float:
+    """The exact-Poisson threshold as a float in ``(0, MAX_EXACT_POISSON_BELOW]`` electrons."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a number (electrons), got {type(value).__name__} {value!r}")
+    if not 0 < value <= MAX_EXACT_POISSON_BELOW:
+        raise ValueError(
+            f"{name}: expected a threshold in (0, {MAX_EXACT_POISSON_BELOW:g}] electrons (larger ones need "
+            f"tables of gigabytes, and the Gaussian regime above it is accurate), got {value!r}"
+        )
+    return float(value)
+
+
 def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float = EXACT_POISSON_BELOW) -> torch.Tensor:
     """Poisson samples with means ``lam`` (counts, e.g. electrons); one uniform per element.
 
@@ -121,11 +143,17 @@ def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float 
     * ``lam >= exact_below``: ``lam + sqrt(lam) * Phi^{-1}(U)``, a Gaussian whose mean and
       variance are exactly the Poisson's (its skewness ``1/sqrt(lam)`` is not reproduced).
 
-    Negative means are treated as 0. Output has ``lam``'s shape and floating dtype.
+    Negative means are treated as 0; NaN or Inf means raise ``ValueError``. ``exact_below`` is
+    at most :data:`MAX_EXACT_POISSON_BELOW`. Output has ``lam``'s shape and floating dtype.
     """
-    if not exact_below > 0:
-        raise ValueError(f"exact_below: expected a positive threshold, got {exact_below}")
+    check_tensor(lam, "lam")
+    return _poisson(lam, generator, check_exact_below(exact_below), "lam")
+
+
+def _poisson(lam: torch.Tensor, generator: Generators, exact_below: float, name: str) -> torch.Tensor:
+    """:func:`poisson` with a checked threshold; ``name`` is the argument NaN/Inf errors name."""
     flat = lam.reshape(-1).float()
+    _, largest = check_finite(flat, name)
     u = uniform(lam.shape, generator, flat.device).reshape(-1)
     code_table, cdf_table = _poisson_tables(float(exact_below), flat.device)
     width = code_table.shape[1]
@@ -142,7 +170,7 @@ def poisson(lam: torch.Tensor, generator: Generators = None, exact_below: float 
         h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
         exact = _exact_poisson_finish(h, pick(u), row_a, start, cdf_table)
         out.index_copy_(0, ambiguous, exact.float())
-    if float(flat.max()) >= exact_below:
+    if largest >= exact_below:
         gaussian = u.mul_(2.0).sub_(1.0).erfinv_().mul_(math.sqrt(2.0)).mul_(torch.sqrt(flat)).add_(flat)
         # an arithmetic blend: torch.where with a data-dependent mask is ~4x slower on CPU
         out.add_(gaussian.sub_(out).mul_(flat >= exact_below))
@@ -157,7 +185,7 @@ def shot_noise(raw_dn: torch.Tensor, gain, generator: Generators = None, exact_b
     raw_dn : torch.Tensor
         Noise-free raw signal ``R`` in DN, shape ``(B, ...)``; negative values count as 0.
     gain : float or torch.Tensor
-        System gain ``K`` in DN per electron (> 0), scalar or per-sample ``(B,)``.
+        System gain ``K`` in DN per electron (finite, > 0), scalar or per-sample ``(B,)``.
     generator : torch.Generator, sequence of them, or None
         See the module docstring.
     exact_below : float
@@ -168,18 +196,25 @@ def shot_noise(raw_dn: torch.Tensor, gain, generator: Generators = None, exact_b
     torch.Tensor
         Noisy raw in DN with mean ``R`` and variance ``K * R``; same shape and dtype.
     """
+    check_tensor(raw_dn, "raw_dn")
+    check_parameter(gain, "gain", POSITIVE)
     k = per_sample(gain, raw_dn)
-    if bool((k <= 0).any()):
-        raise ValueError("gain: expected a system gain K > 0 (DN per electron)")
-    return poisson(raw_dn / k, generator, exact_below) * k
+    return _poisson(raw_dn / k, generator, check_exact_below(exact_below), "raw_dn") * k
 
 
 def tukey_lambda_quantile(u: torch.Tensor, lam) -> torch.Tensor:
     """Standard Tukey-lambda inverse CDF ``Q(u) = (u**lam - (1 - u)**lam) / lam``.
 
     ``lam = 0`` is the logistic limit ``log(u / (1 - u))``; values with ``|lam| < 1e-6`` use it.
-    ``u`` must be in the open interval (0, 1); ``lam`` a scalar or per-sample ``(B,)``.
+    ``u`` must be in the open interval (0, 1); ``lam`` a finite scalar or per-sample ``(B,)``.
     """
+    check_tensor(u, "u")
+    check_values({"u": (u, Interval(0.0, 1.0, open_low=True, open_high=True))})
+    check_parameter(lam, "lam", FINITE)
+    return _tukey_lambda_quantile(u, lam)
+
+
+def _tukey_lambda_quantile(u: torch.Tensor, lam) -> torch.Tensor:
     lam = per_sample(lam, u)
     log_u, log_1mu = torch.log(u), torch.log1p(-u)
     near_zero = lam.abs() < 1e-6
@@ -197,28 +232,46 @@ def read_noise(like: torch.Tensor, scale, tukey_lambda=None, generator: Generato
 
     Gaussian ``N(0, scale)`` when ``tukey_lambda`` is None, else ``scale`` times a standard
     Tukey-lambda(``tukey_lambda``) variate drawn by inversion (``scipy.stats.tukeylambda`` with
-    ``scale``). ``scale`` (DN) and ``tukey_lambda`` are scalars or per-sample ``(B,)``.
-    Returns a tensor of ``like``'s shape, dtype and device.
+    ``scale``). ``scale`` (DN, finite, >= 0) and ``tukey_lambda`` (finite) are scalars or
+    per-sample ``(B,)``. Returns a tensor of ``like``'s shape, dtype and device (only ``like``'s
+    form is used, not its values).
     """
+    check_tensor(like, "like")
+    check_parameter(scale, "scale", NON_NEGATIVE)
+    if tukey_lambda is not None:
+        check_parameter(tukey_lambda, "tukey_lambda", FINITE)
+    return _read_noise(like, scale, tukey_lambda, generator)
+
+
+def _read_noise(like: torch.Tensor, scale, tukey_lambda, generator: Generators) -> torch.Tensor:
     scale = per_sample(scale, like)
     if tukey_lambda is None:
         return normal(like.shape, generator, like.device, like.dtype) * scale
     u = uniform(like.shape, generator, like.device, torch.float32)
-    return tukey_lambda_quantile(u, tukey_lambda).to(like.dtype).mul_(scale)
+    return _tukey_lambda_quantile(u, tukey_lambda).to(like.dtype).mul_(scale)
 
 
 def row_noise(like: torch.Tensor, scale, generator: Generators = None) -> torch.Tensor:
     """Row (banding) noise in DN: one ``N(0, scale)`` offset per row and channel (ELD Eq. 6).
 
     ``like`` has shape ``(B, C, H, W)`` (or any ``(..., H, W)``); the returned tensor has the same
-    shape, constant along the last dimension.
+    shape, constant along the last dimension. ``scale`` (DN) is finite and >= 0.
     """
+    check_tensor(like, "like")
     if like.ndim < 2:
         raise ValueError(f"like: expected at least 2 dimensions (..., H, W), got {tuple(like.shape)}")
+    check_parameter(scale, "scale", NON_NEGATIVE)
+    return _row_noise(like, scale, generator)
+
+
+def _row_noise(like: torch.Tensor, scale, generator: Generators) -> torch.Tensor:
     rows = normal((*like.shape[:-1], 1), generator, like.device, like.dtype)
     return (rows * per_sample(scale, rows)).expand(like.shape)
 
 
 def quantize(raw_dn: torch.Tensor) -> torch.Tensor:
-    """Round to integer DN (the ADC); adds variance 1/12 DN^2 to a signal spread over many DN."""
+    """Round to integer DN (the ADC); adds variance 1/12 DN^2 to a signal spread over many DN.
+
+    NaN and Inf propagate (rounding cannot hide them), so this op does not scan its input.
+    """
     return torch.round(raw_dn)
