@@ -125,3 +125,42 @@ def test_missing_field_and_bad_suffix(tmp_path):
     assert resolve_camera(get_camera("SonyA7S2").to_dict()) == get_camera("SonyA7S2")
     with pytest.raises(TypeError, match="camera: expected a NoiseProfile"):
         resolve_camera(3)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"tukey_lambdas": [-50.0]}, r"mycam.json.tukey_lambdas: expected shapes in \[-0.5, 0.5\]"),
+        ({"tukey_lambdas": [0.1, 0.9]}, "mycam.json.tukey_lambdas"),
+        ({"exposure": 1.0}, "mycam.json: unknown field 'exposure'; known: name, gain_range"),
+        ({"row": {"slope": 0.5, "bias": -0.6, "sigma": 0.3, "offset": 1}}, "mycam.json.row: unknown field 'offset'"),
+        ({"row": {"slope": 0.5, "bias": 12.0, "sigma": 0.3}}, r"mycam.json.row: expected a fitted sigma of at most the white level \(16383 DN\)"),
+        ({"tukey_read": {"slope": 0.5, "bias": 0.5, "sigma": 3.0}}, r"mycam.json.tukey_read.sigma: expected a residual std .* in \[0, 1\]"),
+        ({"bit_depth": True}, "mycam.json.bit_depth: expected an integer"),
+        ({"color_bias_dn": [["a"]]}, "mycam.json.color_bias_dn: expected a list of rows of numbers"),
+    ],
+)
+def test_profile_values_are_bounded_and_unknown_fields_refused(tmp_path, change, message):
+    path = tmp_path / "mycam.json"
+    path.write_text(json.dumps(_profile_dict() | change))
+    with pytest.raises(ValueError, match=message):
+        load_profile(path)
+
+
+def test_every_built_in_profile_lies_within_the_bounds():
+    from daynight_aug.cameras import TUKEY_LAMBDA_RANGE
+
+    for name in list_cameras():
+        p = get_camera(name)
+        assert all(TUKEY_LAMBDA_RANGE[0] <= v <= TUKEY_LAMBDA_RANGE[1] for v in p.tukey_lambdas)
+    assert get_camera("NikonD850", "Profile-2").profile == "Profile-2"
+
+
+@pytest.mark.parametrize("suffix, text", [(".json", '{"name": "x",'), (".toml", 'name = "x"\ngain_range = [0.1,')])
+def test_profile_syntax_errors_name_the_file(tmp_path, suffix, text):
+    path = tmp_path / f"broken{suffix}"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=rf"broken\{suffix}: not a valid {suffix[1:].upper()} camera profile \("):
+        load_profile(path)
+    with pytest.raises(ValueError, match=rf"broken\{suffix}"):
+        resolve_camera(path)  # a pathlib.Path is a path too

@@ -11,15 +11,17 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from importlib import resources
 
-from .profile import LogLinearFit, NoiseDraw, NoiseProfile, ProfileTable, load_profile
+from .profile import TUKEY_LAMBDA_RANGE, LogLinearFit, NoiseDraw, NoiseProfile, ProfileTable, load_profile
 
 __all__ = [
     "LogLinearFit",
     "NoiseDraw",
     "NoiseProfile",
     "ProfileTable",
+    "TUKEY_LAMBDA_RANGE",
     "get_camera",
     "list_cameras",
     "load_profile",
@@ -62,12 +64,12 @@ def get_camera(name: str, profile: str = "Profile-1") -> NoiseProfile:
 
 def resolve_camera(camera) -> NoiseProfile:
     """A :class:`NoiseProfile` from a profile, its ``to_dict()``, a built-in name, or a
-    ``.json``/``.toml`` path."""
+    ``.json``/``.toml`` path (``str`` or ``os.PathLike``)."""
     if isinstance(camera, NoiseProfile):
         return camera
     if isinstance(camera, dict):
         return NoiseProfile.from_dict(camera)
-    if isinstance(camera, str) and camera.lower().endswith((".json", ".toml")):
+    if isinstance(camera, os.PathLike) or (isinstance(camera, str) and camera.lower().endswith((".json", ".toml"))):
         return load_profile(camera)
     if isinstance(camera, str):
         return get_camera(camera)

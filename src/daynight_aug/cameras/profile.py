@@ -8,6 +8,17 @@ component linearly against ``log(K)`` with Gaussian residuals::
 for the Gaussian read noise, the Tukey-lambda read-noise scale and the row-noise sigma. ``K`` is
 the system gain in DN per electron; every sigma is in DN of the camera's raw (14-bit for the ELD
 five, black level subtracted).
+
+Profiles are validated when built (:meth:`NoiseProfile.from_dict`): unknown fields are refused,
+and values must be physically sensible:
+
+* Tukey lambdas in :data:`TUKEY_LAMBDA_RANGE` = [-0.5, 0.5]. ELD's five cameras lie in
+  [-0.243, 0.2]. A lambda below -0.5 has tails far heavier than any measured sensor (at -1, about
+  Cauchy, 2 % of the pixels of a default night draw exceed 100 read-noise scales and saturate);
+  above 0.5 the shape approaches the uniform (lambda = 1), which is no read noise.
+* The fitted median sigma ``exp(slope log K + bias)`` of each component, at both ends of
+  ``gain_range``, at most the white level (noise larger than the full scale is no calibration),
+  and residual std ``sigma`` in [0, 1] (a spread of a factor e; ELD's are at most 0.39).
 """
 
 from __future__ import annotations
@@ -20,6 +31,10 @@ from pathlib import Path
 import torch
 
 _FIT_KEYS = ("slope", "bias", "sigma")
+_FITS = ("gaussian_read", "tukey_read", "row")
+_FIELDS = ("name", "gain_range", *_FITS, "tukey_lambdas", "color_bias_dn", "bit_depth", "profile")
+TUKEY_LAMBDA_RANGE = (-0.5, 0.5)
+MAX_RESIDUAL_SIGMA = 1.0
 
 
 @dataclass(frozen=True)
@@ -105,33 +120,36 @@ class NoiseProfile:
         """Build and validate a profile; errors name the bad field as ``source.field``."""
         if not isinstance(data, dict):
             raise TypeError(f"{source}: expected a mapping, got {type(data).__name__}")
+        _refuse_unknown(data, _FIELDS, source)
         name = _require(data, "name", source, str)
         gain_range = _require(data, "gain_range", source, list)
         if len(gain_range) != 2 or not all(_is_number(g) and g > 0 for g in gain_range) or gain_range[0] >= gain_range[1]:
             raise ValueError(f"{source}.gain_range: expected [K_min, K_max] with 0 < K_min < K_max, got {gain_range}")
-        fits = {}
-        for key in ("gaussian_read", "tukey_read", "row"):
-            raw = _require(data, key, source, dict)
-            for sub in _FIT_KEYS:
-                if not _is_number(raw.get(sub)):
-                    raise ValueError(f"{source}.{key}.{sub}: expected a number, got {raw.get(sub)!r}")
-            if raw["sigma"] < 0:
-                raise ValueError(f"{source}.{key}.sigma: expected a residual std >= 0, got {raw['sigma']}")
-            fits[key] = LogLinearFit(*(float(raw[s]) for s in _FIT_KEYS))
+        bit_depth = data.get("bit_depth", 14)
+        if isinstance(bit_depth, bool) or not isinstance(bit_depth, int) or not 1 <= bit_depth <= 24:
+            raise ValueError(f"{source}.bit_depth: expected an integer in [1, 24], got {bit_depth!r}")
+        fits = {key: _fit(_require(data, key, source, dict), gain_range, 2**bit_depth - 1, f"{source}.{key}") for key in _FITS}
         lambdas = _require(data, "tukey_lambdas", source, list)
         if not lambdas or not all(_is_number(v) for v in lambdas):
             raise ValueError(f"{source}.tukey_lambdas: expected a non-empty list of numbers, got {lambdas!r}")
-        bit_depth = data.get("bit_depth", 14)
-        if not isinstance(bit_depth, int) or not 1 <= bit_depth <= 24:
-            raise ValueError(f"{source}.bit_depth: expected an integer in [1, 24], got {bit_depth!r}")
+        lo, hi = TUKEY_LAMBDA_RANGE
+        if not all(lo <= v <= hi for v in lambdas):
+            raise ValueError(
+                f"{source}.tukey_lambdas: expected shapes in [{lo}, {hi}] (ELD's cameras: [-0.243, 0.2]), got {lambdas!r}"
+            )
         bias = data.get("color_bias_dn", [])
+        if not isinstance(bias, list) or not all(isinstance(r, list) and all(_is_number(v) for v in r) for r in bias):
+            raise ValueError(f"{source}.color_bias_dn: expected a list of rows of numbers, got {bias!r}")
+        profile = data.get("profile", "Profile-1")
+        if not isinstance(profile, str):
+            raise ValueError(f"{source}.profile: expected str, got {type(profile).__name__}")
         return cls(
             name=name,
             gain_range=(float(gain_range[0]), float(gain_range[1])),
             tukey_lambdas=tuple(float(v) for v in lambdas),
             color_bias_dn=tuple(tuple(float(v) for v in row) for row in bias),
             bit_depth=bit_depth,
-            profile=str(data.get("profile", "Profile-1")),
+            profile=profile,
             **fits,
         )
 
@@ -175,6 +193,31 @@ class ProfileTable:
         return NoiseDraw(gaussian_scale=scales[0], tukey_scale=scales[1], tukey_lambda=lambdas, row_scale=scales[2])
 
 
+def _fit(raw: dict, gain_range, white_level: float, where: str) -> LogLinearFit:
+    """A validated :class:`LogLinearFit` (see the module docstring for the bounds)."""
+    _refuse_unknown(raw, _FIT_KEYS, where)
+    for sub in _FIT_KEYS:
+        if not _is_number(raw.get(sub)):
+            raise ValueError(f"{where}.{sub}: expected a number, got {raw.get(sub)!r}")
+    if not 0 <= raw["sigma"] <= MAX_RESIDUAL_SIGMA:
+        raise ValueError(f"{where}.sigma: expected a residual std of log(sigma) in [0, {MAX_RESIDUAL_SIGMA:g}], got {raw['sigma']}")
+    fit = LogLinearFit(*(float(raw[s]) for s in _FIT_KEYS))
+    for gain in gain_range:
+        exponent = fit.slope * math.log(gain) + fit.bias
+        if exponent > math.log(white_level):
+            raise ValueError(
+                f"{where}: expected a fitted sigma of at most the white level ({white_level:g} DN) over gain_range, "
+                f"got exp({fit.slope:g} log K + {fit.bias:g}) = {math.exp(min(exponent, 700)):.4g} DN at K = {gain:g}"
+            )
+    return fit
+
+
+def _refuse_unknown(data: dict, known, where: str) -> None:
+    unknown = sorted(str(k) for k in set(data) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown field{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; known: {', '.join(known)}")
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -189,15 +232,22 @@ def _require(data: dict, key: str, source: str, kind: type):
 
 
 def load_profile(path) -> NoiseProfile:
-    """Read a user profile from a ``.json`` or ``.toml`` file (fields as in :meth:`NoiseProfile.to_dict`)."""
-    path = Path(path)
-    if path.suffix.lower() == ".toml":
-        import tomllib
+    """Read a user profile from a ``.json`` or ``.toml`` file (fields as in :meth:`NoiseProfile.to_dict`).
 
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    elif path.suffix.lower() == ".json":
-        data = json.loads(path.read_text())
-    else:
+    Syntax errors raise ``ValueError`` naming the file and the parser's message (with its position).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".toml"):
         raise ValueError(f"path: expected a .json or .toml file, got {str(path)!r}")
+    try:
+        text = path.read_text(encoding="utf-8")
+        if suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except ValueError as error:  # JSONDecodeError, TOMLDecodeError, UnicodeDecodeError
+        raise ValueError(f"{path}: not a valid {suffix[1:].upper()} camera profile ({error})") from None
     return NoiseProfile.from_dict(data, source=path.name)
