@@ -2,16 +2,36 @@
 
 A transform's ``sample_params`` returns one; its ``apply`` is deterministic given it. Records are
 small (a noise *seed* per sample, never a noise map), so they can be logged and replayed:
-``to_dict()`` gives JSON-safe lists, ``from_dict()`` restores bit-identical tensors (float32,
-int64 and bool survive the round trip through Python numbers exactly).
+``to_dict()`` gives JSON-safe lists, ``from_dict()`` restores bit-identical tensors: every value
+of a float16/32/64, int64 or bool tensor survives the round trip through Python numbers (and
+JSON text) exactly, and the record stores the dtypes the values do not imply.
+
+Record format (the ``"format"`` key of ``to_dict()``):
+
+* 2 (current): the fields, ``"format": 2`` and ``"dtypes"``, a dict giving the dtype name
+  (``"float64"``, ...) of each tensor field whose dtype differs from what its values imply
+  (bools: bool, ints: int64, floats: float32; an empty tensor always has its dtype stored).
+* 1 (no ``"format"`` key, daynight-aug 0.1): the fields only; dtypes are implied by the values,
+  so float64 fields were read back as float32. Such records still load.
+
+Every record checks on construction that its tensor fields and nested records share one batch
+size ``B`` (their leading dimension).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import ClassVar
 
 import torch
+
+RECORD_FORMAT = 2
+_META_KEYS = ("format", "dtypes")
+_DTYPES = {str(d).removeprefix("torch."): d for d in (
+    torch.float16, torch.bfloat16, torch.float32, torch.float64,
+    torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64, torch.bool,
+)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,34 +43,67 @@ class Params:
 
     nested: ClassVar[dict[str, type]] = {}
 
+    def __post_init__(self):
+        sizes = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, torch.Tensor):
+                if value.ndim == 0:
+                    raise ValueError(f"{type(self).__name__}.{f.name}: expected a leading batch dimension, got a 0-dim tensor")
+                sizes[f.name] = value.shape[0]
+            elif isinstance(value, Params):
+                sizes[f.name] = value.batch_size
+        if len(set(sizes.values())) > 1:
+            listed = ", ".join(f"{k}: {v}" for k, v in sizes.items())
+            raise ValueError(f"{type(self).__name__}: expected every field to have the same batch size, got {listed}")
+
     def to_dict(self) -> dict:
-        """JSON-safe nested dict of lists."""
-        out = {}
+        """JSON-safe nested dict of lists, with the record format and the non-implied dtypes."""
+        out = {"format": RECORD_FORMAT, "dtypes": {}}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, Params):
                 out[f.name] = value.to_dict()
             elif isinstance(value, torch.Tensor):
                 out[f.name] = value.detach().cpu().tolist()
+                if value.numel() == 0 or _dtype_of(out[f.name]) != value.dtype:
+                    out["dtypes"][f.name] = str(value.dtype).removeprefix("torch.")
             else:
                 out[f.name] = value
         return out
 
     @classmethod
-    def from_dict(cls, data: dict):
-        """Inverse of :meth:`to_dict`."""
+    def from_dict(cls, data: dict, name: str | None = None):
+        """Inverse of :meth:`to_dict`; reads format 2 and format-1 records (module docstring).
+
+        Errors name the field as ``name.field`` (``name`` defaults to the class name).
+        """
+        name = cls.__name__ if name is None else name
+        if not isinstance(data, Mapping):
+            raise TypeError(f"{name}: expected a dict from to_dict(), got {type(data).__name__}")
+        version = data.get("format", 1)
+        if version not in (1, RECORD_FORMAT):
+            raise ValueError(f"{name}.format: expected record format 1 or {RECORD_FORMAT}, got {version!r}")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - set(fields) - set(_META_KEYS))
+        if unknown:
+            raise ValueError(f"{name}: unknown fields {unknown} for {cls.__name__} (fields: {sorted(fields)})")
+        dtypes = data.get("dtypes", {})
+        if not isinstance(dtypes, Mapping):
+            raise TypeError(f"{name}.dtypes: expected a dict of dtype names, got {type(dtypes).__name__}")
         kwargs = {}
-        for f in dataclasses.fields(cls):
-            if f.name not in data:
-                raise ValueError(f"{cls.__name__}.from_dict: missing field {f.name!r}")
-            value = data[f.name]
-            nested = cls.nested.get(f.name)
-            if value is None:
-                kwargs[f.name] = None
+        for field_name, f in fields.items():
+            where = f"{name}.{field_name}"
+            if field_name not in data:
+                raise ValueError(f"{name}.from_dict: missing field {field_name!r}")
+            value = data[field_name]
+            nested = cls.nested.get(field_name)
+            if value is None and f.default is None:
+                kwargs[field_name] = None
             elif nested is not None:
-                kwargs[f.name] = nested.from_dict(value)
+                kwargs[field_name] = nested.from_dict(value, where)
             else:
-                kwargs[f.name] = torch.tensor(value, dtype=_dtype_of(value))
+                kwargs[field_name] = _tensor_from_list(value, dtypes.get(field_name), where)
         return cls(**kwargs)
 
     @property
@@ -115,6 +168,22 @@ def _cat_padded(tensors: list[torch.Tensor]) -> torch.Tensor:
             padded.append(torch.cat([t, extra], dim=1))
         tensors = padded
     return torch.cat(tensors)
+
+
+def _tensor_from_list(value, dtype_name, where: str) -> torch.Tensor:
+    """The tensor of a field's (nested) list, in ``dtype_name`` or the dtype its values imply."""
+    if not isinstance(value, list):
+        raise ValueError(f"{where}: expected a (nested) list of numbers, got {type(value).__name__}")
+    if dtype_name is None:
+        dtype = _dtype_of(value)
+    elif dtype_name in _DTYPES:
+        dtype = _DTYPES[dtype_name]
+    else:
+        raise ValueError(f"{where}: expected a dtype in {sorted(_DTYPES)}, got {dtype_name!r}")
+    try:
+        return torch.tensor(value, dtype=dtype)
+    except (TypeError, ValueError, RuntimeError) as error:
+        raise ValueError(f"{where}: expected a rectangular (nested) list of numbers ({error})") from None
 
 
 def _dtype_of(value) -> torch.dtype:
