@@ -17,12 +17,14 @@ import dataclasses
 
 import torch
 
-from ._checks import check_image
+from ._checks import check_image, check_int, check_probability
+from ._rng import check_seed
 from .params import Params
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .transforms.base import batch_size_of
 
 _MASK64 = (1 << 64) - 1
+KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
 PRESETS = ("paper", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
 
 
@@ -37,10 +39,11 @@ def sample_seed(seed: int, epoch: int, index: int) -> int:
     """The 62-bit seed of sample ``index`` in ``epoch`` for pipeline seed ``seed``.
 
     Each number is folded in through the SplitMix64 mix, so nearby keys give unrelated seeds.
+    ``seed`` is an int in ``[0, 2**64 - 1]``, ``epoch`` and ``index`` ints in ``[0, 2**63 - 1]``.
     """
-    h = _mix64(int(seed) & _MASK64)
-    for part in (epoch, index):
-        h = _mix64((h + 0x9E3779B97F4A7C15 + (int(part) & _MASK64)) & _MASK64)
+    h = _mix64(check_seed(seed))
+    for name, part in (("epoch", epoch), ("index", index)):
+        h = _mix64((h + 0x9E3779B97F4A7C15 + check_int(part, name, 0, KEY_MAX)) & _MASK64)
     return h >> 2
 
 
@@ -70,9 +73,11 @@ class DayToNight:
         procedural light-source bank).
     bpg_probability, ing_probability : float
         Probability that each stage fires for a sample (paper: 0.5, 0.5). Change them during
-        training, e.g. with :func:`ramp_probability` (the paper starts at step 20,000).
+        training through these attributes (validated: a real number in [0, 1]), e.g. with
+        :func:`ramp_probability` (the paper starts at step 20,000).
     seed : int, optional
-        Pipeline seed ``S`` of the seeding scheme (module docstring); None: a random one.
+        Pipeline seed ``S`` of the seeding scheme (module docstring), an int in
+        ``[0, 2**64 - 1]``; None: a random one.
 
     Depth for the re-rendering (``depth``, ``intrinsics``, ``camera_height``, ``flat_ground``)
     is passed through to BrightnessPeak. In training, compensate only the depth network's input,
@@ -82,11 +87,29 @@ class DayToNight:
     def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
         self.bpg = BrightnessPeak() if bpg is None else bpg
         self.ing = ImagingNoise() if ing is None else ing
-        self.bpg_probability = _probability(bpg_probability, "bpg_probability")
-        self.ing_probability = _probability(ing_probability, "ing_probability")
-        self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else int(seed)
+        self.bpg_probability = bpg_probability
+        self.ing_probability = ing_probability
+        self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else check_seed(seed)
         self._generator = torch.Generator().manual_seed(self.seed)
         self._worker_id = None
+
+    @property
+    def bpg_probability(self) -> float:
+        """Probability that BrightnessPeak fires for a sample; set it to any real number in [0, 1]."""
+        return self._bpg_probability
+
+    @bpg_probability.setter
+    def bpg_probability(self, value) -> None:
+        self._bpg_probability = check_probability(value, "bpg_probability")
+
+    @property
+    def ing_probability(self) -> float:
+        """Probability that ImagingNoise fires for a sample; set it to any real number in [0, 1]."""
+        return self._ing_probability
+
+    @ing_probability.setter
+    def ing_probability(self, value) -> None:
+        self._ing_probability = check_probability(value, "ing_probability")
 
     @classmethod
     def preset(cls, name: str, seed=None, bank=None) -> DayToNight:
@@ -124,13 +147,11 @@ class DayToNight:
     # -- randomness -------------------------------------------------------------------------------
 
     def generator_for(self, key) -> list[torch.Generator]:
-        """One generator per sample from keys ``(epoch, index)`` or a ``(B, 2)`` tensor of them."""
-        keys = torch.as_tensor(key, dtype=torch.int64)
-        if keys.ndim == 1:
-            keys = keys[None]
-        if keys.ndim != 2 or keys.shape[1] != 2:
-            raise ValueError(f"key: expected (epoch, index) or a (B, 2) tensor of keys, got shape {tuple(keys.shape)}")
-        return [torch.Generator().manual_seed(sample_seed(self.seed, e, i)) for e, i in keys.tolist()]
+        """One generator per sample from keys ``(epoch, index)`` or a ``(B, 2)`` tensor of them.
+
+        Epochs and indices are ints in ``[0, 2**63 - 1]``; floats are refused, never truncated.
+        """
+        return [torch.Generator().manual_seed(sample_seed(self.seed, e, i)) for e, i in _keys(key)]
 
     def _own_generator(self) -> torch.Generator:
         info = torch.utils.data.get_worker_info()
@@ -153,11 +174,31 @@ class DayToNight:
         """One record per key, each drawn from its own keyed generator, concatenated."""
         return DayToNightParams.cat(self.sample_params(1, g) for g in self.generator_for(key))
 
+    def check_params(self, params, name: str = "params") -> None:
+        """Raise ``TypeError``/``ValueError`` naming the field (e.g. ``params.bpg.cct``) for a
+        record this pipeline cannot apply; cheap (the fields are ``(B,)``-sized)."""
+        if not isinstance(params, DayToNightParams):
+            raise TypeError(f"{name}: expected a DayToNightParams record, got {type(params).__name__}")
+        for field in ("bpg_fired", "ing_fired"):
+            if getattr(params, field).dtype != torch.bool:
+                raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
+        self.bpg.check_params(params.bpg, f"{name}.bpg")
+        self.ing.check_params(params.ing, f"{name}.ing")
+
     def apply(self, image: torch.Tensor, params: DayToNightParams, **aux) -> torch.Tensor:
-        """Deterministic given ``params``; stages run only on the samples where they fired."""
+        """Deterministic given ``params``; stages run only on the samples where they fired.
+
+        The record is validated first (:meth:`check_params`).
+        """
         batched, was_unbatched = check_image(image)
+        out = self._apply_validated(batched, params, aux)
+        return out[0] if was_unbatched else out
+
+    def _apply_validated(self, batched: torch.Tensor, params: DayToNightParams, aux: dict) -> torch.Tensor:
+        """:meth:`apply` on an image checked by ``check_image``; checks the record."""
         if params.batch_size != batched.shape[0]:
             raise ValueError(f"params: expected a record of {batched.shape[0]} samples, got {params.batch_size}")
+        self.check_params(params)
         out = batched
         for fired, stage, stage_params, stage_aux in (
             (params.bpg_fired, self.bpg, params.bpg, aux),
@@ -167,9 +208,10 @@ class DayToNight:
             if index.numel() == 0:
                 continue
             sub_aux = {k: _select(v, index, batched.shape[0]) for k, v in stage_aux.items()}
-            done = stage.apply(out.index_select(0, index.to(out.device)), stage_params.select(index), **sub_aux)
+            sub = out.index_select(0, index.to(out.device))
+            done = stage._apply_validated(sub, stage_params.select(index), **sub_aux)
             out = out.index_copy(0, index.to(out.device), done) if index.numel() < out.shape[0] else done
-        return out[0] if was_unbatched else out
+        return out
 
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
@@ -177,7 +219,7 @@ class DayToNight:
         ``aux`` (depth, intrinsics, camera_height, flat_ground) goes to BrightnessPeak; with depth,
         the returned record holds the resolved metric scale and light positions.
         """
-        batched, _ = check_image(image)
+        batched, was_unbatched = check_image(image)
         b = batched.shape[0]
         if key is not None:
             params = self.sample_params_for_keys(key)
@@ -186,7 +228,8 @@ class DayToNight:
         else:
             params = self.sample_params(b, generator)
         params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
-        out = self.apply(image, params, **aux)
+        out = self._apply_validated(batched, params, aux)
+        out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
     # -- configuration ---------------------------------------------------------------------------
@@ -211,7 +254,10 @@ class DayToNight:
         return cls(BrightnessPeak(bank, **bpg), ImagingNoise(**data["ing"]), data["bpg_probability"], data["ing_probability"], data["seed"])
 
     def __repr__(self) -> str:
-        return f"DayToNight(bpg_probability={self.bpg_probability}, ing_probability={self.ing_probability}, seed={self.seed}, ing={self.ing!r})"
+        return (
+            f"DayToNight(bpg={self.bpg!r}, ing={self.ing!r}, bpg_probability={self.bpg_probability}, "
+            f"ing_probability={self.ing_probability}, seed={self.seed})"
+        )
 
 
 def ramp_probability(step: int, start: int = 20_000, ramp_steps: int = 0, final: float = 0.5) -> float:
@@ -228,11 +274,22 @@ def ramp_probability(step: int, start: int = 20_000, ramp_steps: int = 0, final:
     return float(final) * min(1.0, (step - start) / ramp_steps)
 
 
-def _probability(value, name: str) -> float:
-    value = float(value)
-    if not 0.0 <= value <= 1.0:
-        raise ValueError(f"{name}: expected a probability in [0, 1], got {value}")
-    return value
+def _keys(key) -> list[tuple[int, int]]:
+    """``[(epoch, index), ...]`` from one key or a ``(B, 2)`` tensor, array or sequence of keys."""
+    rows = key.tolist() if hasattr(key, "tolist") else key
+    if not isinstance(rows, (list, tuple)):
+        raise TypeError(f"key: expected (epoch, index) or a (B, 2) tensor of keys, got {type(key).__name__}")
+    if len(rows) == 2 and not any(isinstance(part, (list, tuple)) for part in rows):
+        rows = [rows]
+    if not rows:
+        raise ValueError("key: expected at least one (epoch, index) key, got none")
+    keys = []
+    for b, row in enumerate(rows):
+        if not isinstance(row, (list, tuple)) or len(row) != 2:
+            shape = tuple(key.shape) if hasattr(key, "shape") else key
+            raise ValueError(f"key: expected (epoch, index) or a (B, 2) tensor of keys, got {shape!r}")
+        keys.append(tuple(check_int(part, f"key[{b}][{j}]", 0, KEY_MAX) for j, part in enumerate(row)))
+    return keys
 
 
 def _select(value, index: torch.Tensor, batch: int):

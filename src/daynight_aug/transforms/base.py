@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from .._checks import check_image
+import dataclasses
+
+from .._checks import FINITE, check_image, check_values
 from ..params import Params
 
 
@@ -19,9 +21,10 @@ def batch_size_of(batch_shape) -> int:
 class RandomTransform:
     """Base class of the batched transforms.
 
-    Subclasses implement ``sample_params(batch_shape, generator) -> Params`` and
-    ``_apply(image, params, **aux)`` on a validated float32 ``(B, 3, H, W)`` image. ``apply`` and
-    ``__call__`` handle validation, ``(3, H, W)`` inputs and float16/bfloat16 dtypes.
+    Subclasses implement ``sample_params(batch_shape, generator) -> Params``,
+    ``check_params(params, name)`` and ``_apply(image, params, **aux)`` on a validated float32
+    ``(B, 3, H, W)`` image and a validated record. ``apply`` and ``__call__`` handle validation,
+    ``(3, H, W)`` inputs and float16/bfloat16 dtypes.
     """
 
     def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> Params:
@@ -30,11 +33,21 @@ class RandomTransform:
     def _apply(self, image: torch.Tensor, params: Params, **aux) -> torch.Tensor:
         raise NotImplementedError
 
+    def check_params(self, params: Params, name: str = "params") -> None:
+        """Raise ``ValueError`` naming ``name.field`` for a record value ``apply`` cannot use.
+
+        Runs before every ``apply`` on the (small, ``(B,)``-sized) record, so a hand-edited or
+        corrupted record fails clearly instead of giving NaN images or index errors. The default
+        requires every floating-point field to be finite; transforms add their ranges.
+        """
+        check_values({f"{name}.{f}": (t, FINITE) for f, t in _float_fields(params).items()})
+
     def apply(self, image: torch.Tensor, params: Params, **aux) -> torch.Tensor:
         """Deterministic given ``params``: the same record gives bit-identical output on CPU.
 
-        ``image``: sRGB-encoded ``(3, H, W)`` or ``(B, 3, H, W)`` in [0, 1]. Returns the same shape
-        and dtype, values in [0, 1].
+        ``image``: sRGB-encoded ``(3, H, W)`` or ``(B, 3, H, W)`` in [0, 1] (resampling overshoot
+        slightly outside is clamped, see :func:`daynight_aug._checks.check_image`); ``params`` is
+        checked by :meth:`check_params`. Returns the same shape and dtype, values in [0, 1].
         """
         batched, was_unbatched = check_image(image)
         if params.batch_size != batched.shape[0]:
@@ -42,22 +55,33 @@ class RandomTransform:
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
                 f"got {params.batch_size}"
             )
-        work = batched if batched.dtype == torch.float32 else batched.float()
-        out = self._apply(work, params.to(work.device), **aux).to(image.dtype)
+        self.check_params(params)
+        out = self._apply_validated(batched, params, **aux)
         return out[0] if was_unbatched else out
+
+    def _apply_validated(self, batched: torch.Tensor, params: Params, **aux) -> torch.Tensor:
+        """``apply`` on a ``(B, 3, H, W)`` image from ``check_image`` and a checked record."""
+        work = batched if batched.dtype == torch.float32 else batched.float()
+        return self._apply(work, params.to(work.device), **aux).to(batched.dtype)
 
     def __call__(self, image: torch.Tensor, generator: torch.Generator | None = None, return_params: bool = False, **aux):
         """Sample parameters for every image of the batch and apply them.
 
         Returns the transformed image, or ``(image, params)`` with ``return_params=True``.
         """
-        if not isinstance(image, torch.Tensor) or image.ndim not in (3, 4):
-            check_image(image)  # raises the descriptive error
-        batch = 1 if image.ndim == 3 else image.shape[0]
-        params = self.resolve(self.sample_params(batch, generator), image, **aux)
-        out = self.apply(image, params, **aux)
+        batched, was_unbatched = check_image(image)
+        params = self.resolve(self.sample_params(batched.shape[0], generator), batched, **aux)
+        self.check_params(params)
+        out = self._apply_validated(batched, params, **aux)
+        out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
     def resolve(self, params: Params, image: torch.Tensor, **aux) -> Params:
         """Fill in the parts of a record that depend on the data (e.g. depth); default: none."""
         return params
+
+
+def _float_fields(params: Params) -> dict[str, torch.Tensor]:
+    """The floating-point tensor fields of a record (nested records not included)."""
+    fields = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
+    return {k: v for k, v in fields.items() if isinstance(v, torch.Tensor) and v.is_floating_point()}

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_tensor
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_int, check_probability, check_tensor, check_values
 from ..functional import flare as fn
 from ..functional import geometry, shading
 from ..optics.light_source import LIGHT_TYPES
@@ -164,6 +165,10 @@ class BrightnessPeak(RandomTransform):
         reflection_gain: float = 1.0,
         shading_scale: float = 0.5,
     ):
+        if bank is not None:
+            check_bank(bank)
+        light_resolution = check_int(light_resolution, "light_resolution", 8)
+        cct_probability = check_probability(cct_probability, "cct_probability")
         if bank is None:
             from ..flares import ProceduralBank
 
@@ -183,12 +188,8 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"darken_range: expected s_d <= 1 (a darkening), got {darken_range!r}")
         if colour not in COLOUR_MODES:
             raise ValueError(f"colour: expected one of {COLOUR_MODES}, got {colour!r}")
-        if not 0 <= cct_probability <= 1:
-            raise ValueError(f"cct_probability: expected a probability in [0, 1], got {cct_probability}")
-        if int(light_resolution) < 8:
-            raise ValueError(f"light_resolution: expected an int >= 8, got {light_resolution}")
-        self.colour, self.cct_probability = colour, float(cct_probability)
-        self.light_resolution = int(light_resolution)
+        self.colour, self.cct_probability = colour, cct_probability
+        self.light_resolution = light_resolution
         self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range")
         if self.depth_fraction_range[1] > 1:
             raise ValueError(f"depth_fraction_range: expected fractions in (0, 1], got {depth_fraction_range!r}")
@@ -266,6 +267,31 @@ class BrightnessPeak(RandomTransform):
             scale_fallback=torch.zeros(b, dtype=torch.bool),
             light_position=torch.zeros(b, n, 3),
         )
+
+    def check_params(self, params: BrightnessPeakParams, name: str = "params") -> None:
+        """Raise ``TypeError``/``ValueError`` naming ``name.field`` for a record :meth:`apply`
+        cannot use (NaN, a negative blur, a light index outside the bank, inconsistent light
+        slots). Cheap: the fields are ``(B,)`` and ``(B, N)`` tensors, checked with one sync."""
+        if not isinstance(params, BrightnessPeakParams):
+            raise TypeError(f"{name}: expected a BrightnessPeakParams record, got {type(params).__name__}")
+        b, mask = params.batch_size, params.light_mask
+        for field in ("flip", "tinted", "light_mask", "scale_fallback"):
+            if getattr(params, field).dtype != torch.bool:
+                raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
+        n = mask.shape[1] if mask.ndim == 2 else -1
+        for field, trailing in (("light_mask", ()), ("light_xy", (2,)), ("light_depth_fraction", ()), ("light_position", (3,))):
+            shape = tuple(getattr(params, field).shape)
+            if n < 0 or shape != (b, n, *trailing):
+                expected = ", ".join(("B", "N", *map(str, trailing)))
+                raise ValueError(f"{name}.{field}: expected shape ({expected}), N light slots as light_mask (B, N), got {shape}")
+        intervals = {
+            "scale": POSITIVE, "intensity": POSITIVE, "darken": UNIT, "gamma": POSITIVE,
+            "light_index": Interval(0, len(self.bank) - 1), "angle": FINITE, "brightness": NON_NEGATIVE,
+            "contrast": NON_NEGATIVE, "saturation": NON_NEGATIVE, "blur_sigma": POSITIVE, "cct": POSITIVE,
+            "light_xy": FINITE, "light_depth_fraction": UNIT,
+            "metric_scale": NON_NEGATIVE, "light_position": FINITE,
+        }
+        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
@@ -371,17 +397,19 @@ class BrightnessPeak(RandomTransform):
             intrinsics = default_intrinsics(h, w, b, image.device) if intrinsics is None else intrinsics
             return flat_ground_depth(intrinsics, camera_height, b, (h, w)).to(image), intrinsics.to(image), None
         check_tensor(depth, "depth")
+        given = tuple(depth.shape)
         if depth.ndim == 3:
-            depth = depth[None]
+            depth = depth.unsqueeze(1)  # (B, H, W)
         if depth.shape != (b, 1, h, w):
-            raise ValueError(f"depth: expected shape {(b, 1, h, w)} to match the image {tuple(image.shape)}, got {tuple(depth.shape)}")
+            raise ValueError(f"depth: expected shape {(b, 1, h, w)} or {(b, h, w)} to match the image {tuple(image.shape)}, got {given}")
         if intrinsics is None:
             raise ValueError("intrinsics: re-rendering from depth needs the (B, 3, 3) camera matrix in pixels, got None")
         check_tensor(intrinsics, "intrinsics")
-        if intrinsics.ndim == 2:
+        given = tuple(intrinsics.shape)
+        if given == (3, 3):
             intrinsics = intrinsics.expand(b, 3, 3)
         if intrinsics.shape != (b, 3, 3):
-            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)} or (3, 3), got {tuple(intrinsics.shape)}")
+            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)} or (3, 3), got {given}")
         if camera_height is not None and not float(torch.as_tensor(camera_height).min()) > 0:
             raise ValueError(f"camera_height: expected metres > 0 (or None for metric depth), got {camera_height}")
         return depth.to(image), intrinsics.to(image), camera_height
@@ -398,6 +426,17 @@ class BrightnessPeak(RandomTransform):
             item = item.to(device)
             self._working[key] = (item, fn.mean_luminance(item[None])[0])
         return self._working[key]
+
+    def __repr__(self) -> str:
+        """The bank by its ``describe()`` (or its repr, for in-memory banks) and every setting
+        that differs from the constructor's default."""
+        try:
+            bank = self.bank.describe()
+        except (TypeError, AttributeError):
+            bank = self.bank
+        defaults = {k: p.default for k, p in inspect.signature(type(self)).parameters.items() if k != "bank"}
+        changed = "".join(f", {k}={getattr(self, k)!r}" for k, d in defaults.items() if hasattr(self, k) and getattr(self, k) != d)
+        return f"BrightnessPeak(bank={bank!r}{changed})"
 
     def __getstate__(self):
         state = self.__dict__.copy()

@@ -6,8 +6,9 @@ import dataclasses
 
 import torch
 
+from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_int, check_values
 from .._rng import draw_seeds, generators_from_seeds
-from ..cameras import ProfileTable, list_cameras, resolve_camera
+from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
@@ -67,8 +68,9 @@ class ImagingNoise(RandomTransform):
         ``(K_min, K_max)``, DN per electron; paper: (0.1, 1).
     ratio_range : (float, float)
         ``s_n`` range; paper: (100, 300).
-    cameras : sequence of str or NoiseProfile
-        Camera profiles (built-in names, profiles, or .json/.toml paths); default: ELD's five.
+    cameras : str, NoiseProfile, or a sequence of them
+        Camera profiles (built-in names, profiles, their dicts, or .json/.toml paths); one camera
+        may be given alone. Default: ELD's five.
     noise : str
         Composition: ``"P"`` (shot), ``"N"`` (Gaussian read), ``"TL"`` (Tukey-lambda read),
         ``"P+N"`` or ``"P+TL"`` (default, the paper's).
@@ -77,12 +79,14 @@ class ImagingNoise(RandomTransform):
     quantize : bool
         Round the noisy raw to integer DN (ELD); off in the paper.
     bit_depth : int
-        Raw bit depth; ``s_bit = 2**bit_depth - 1``. The ELD calibrations are 14-bit.
+        Raw bit depth, an int in [1, 24]; ``s_bit = 2**bit_depth - 1``. The ELD calibrations are
+        14-bit.
     isp : str
         ``"gamma"`` (the paper's gamma-only ISP) or ``"unprocess"`` (Brooks et al. 2019: tone
         curve, gamma, CCM, white balance, RGGB mosaic; noise is added per Bayer site).
     exact_poisson_below : float
-        Electron count below which shot noise is exact Poisson (see ``functional.poisson``).
+        Electron count below which shot noise is exact Poisson (see ``functional.poisson``), in
+        ``(0, 256]`` (``functional.noise.MAX_EXACT_POISSON_BELOW``).
     rng_device : str, optional
         Where the noise's random numbers are drawn: None (default) on the image's device (fast
         on GPU; CPU and CUDA then give different, statistically identical noise for the same
@@ -110,8 +114,9 @@ class ImagingNoise(RandomTransform):
             raise ValueError(f"noise: expected one of {NOISE_COMPOSITIONS}, got {noise!r}")
         if isp not in ISP_MODELS:
             raise ValueError(f"isp: expected one of {ISP_MODELS}, got {isp!r}")
+        bit_depth = check_int(bit_depth, "bit_depth", 1, 24)
         self.white_level = gamma_isp.white_level(bit_depth)
-        profiles = [resolve_camera(c) for c in (list_cameras() if cameras is None else cameras)]
+        profiles = [resolve_camera(c) for c in _camera_list(cameras)]
         for p in profiles:
             if p.bit_depth != bit_depth:
                 raise ValueError(
@@ -119,8 +124,8 @@ class ImagingNoise(RandomTransform):
                 )
         self.profiles = ProfileTable(profiles)
         self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
-        self.bit_depth, self.isp = int(bit_depth), isp
-        self.exact_poisson_below = float(exact_poisson_below)
+        self.bit_depth, self.isp = bit_depth, isp
+        self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
         self.rng_device = None if rng_device is None else str(torch.device(rng_device))
 
     @property
@@ -148,19 +153,37 @@ class ImagingNoise(RandomTransform):
             isp=isp,
         )
 
+    def check_params(self, params: ImagingNoiseParams, name: str = "params") -> None:
+        """Raise ``ValueError`` naming ``name.field`` for a record value :meth:`apply` cannot use:
+        ratio and gain finite > 0, noise scales finite >= 0, the Tukey lambda in
+        :data:`~daynight_aug.cameras.TUKEY_LAMBDA_RANGE`, noise seeds >= 0, and unprocessing
+        parameters with ``isp="unprocess"``."""
+        if not isinstance(params, ImagingNoiseParams):
+            raise TypeError(f"{name}: expected an ImagingNoiseParams record, got {type(params).__name__}")
+        if self.isp == "unprocess" and params.isp is None:
+            raise ValueError(f"{name}.isp: expected unprocessing parameters for isp='unprocess', got None")
+        checks = {
+            "ratio": POSITIVE,
+            "gain": POSITIVE,
+            "gaussian_scale": NON_NEGATIVE,
+            "tukey_scale": NON_NEGATIVE,
+            "row_scale": NON_NEGATIVE,
+            "tukey_lambda": Interval(*TUKEY_LAMBDA_RANGE),
+            "noise_seed": NON_NEGATIVE,
+        }
+        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in checks.items()})
+
     def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         if self.isp == "unprocess":
-            if params.isp is None:
-                raise ValueError("params.isp: expected unprocessing parameters for isp='unprocess', got None")
             linear = unprocessing.unprocess(image, params.isp)
             raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
         else:
-            raw = gamma_isp.rgb_to_dark_raw(image, params.ratio, self.bit_depth)
+            raw = gamma_isp._rgb_to_dark_raw(image, params.ratio, self.bit_depth)
         noisy = self.add_noise(raw, params)
         if self.isp == "unprocess":
             linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
             return unprocessing.process(linear, params.isp, image.shape[-2:])
-        return gamma_isp.dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
+        return gamma_isp._dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
 
     def add_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         """The configured noise on a raw frame in DN, shape ``(B, C, H, W)``; deterministic given params.
@@ -173,11 +196,11 @@ class ImagingNoise(RandomTransform):
         if self.noise.startswith("P"):
             noisy = fn.shot_noise(raw_dn, params.gain, generators, self.exact_poisson_below)
         if self.noise.endswith("+N") or self.noise == "N":
-            noisy = noisy + fn.read_noise(raw_dn, params.gaussian_scale, None, generators)
+            noisy = noisy + fn._read_noise(raw_dn, params.gaussian_scale, None, generators)
         elif self.noise.endswith("TL"):
-            noisy = noisy + fn.read_noise(raw_dn, params.tukey_scale, params.tukey_lambda, generators)
+            noisy = noisy + fn._read_noise(raw_dn, params.tukey_scale, params.tukey_lambda, generators)
         if self.row:
-            noisy = noisy + fn.row_noise(raw_dn, params.row_scale, generators)
+            noisy = noisy + fn._row_noise(raw_dn, params.row_scale, generators)
         if self.quantize:
             noisy = fn.quantize(noisy)
         return noisy
@@ -212,3 +235,13 @@ class ImagingNoise(RandomTransform):
             f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
             f"bit_depth={self.bit_depth}, isp={self.isp!r})"
         )
+
+
+def _camera_list(cameras) -> list:
+    """The ``cameras`` argument as a list: None gives ELD's five; one name, path, profile or
+    profile dict gives a list of one (a string is never split into characters)."""
+    if cameras is None:
+        return list_cameras()
+    if isinstance(cameras, (str, bytes, dict)) or not hasattr(cameras, "__iter__"):
+        return [cameras]
+    return list(cameras)
