@@ -341,3 +341,19 @@ def test_brightness_peak_repr_describes_a_describable_bank(tmp_path, monkeypatch
     monkeypatch.setenv("DAYNIGHT_AUG_CACHE", str(tmp_path))
     bank = ProceduralBank(count=2, size=32, lazy=True)
     assert repr(BrightnessPeak(bank)) == f"BrightnessPeak(bank={bank.describe()!r})"
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda f: f.cct_to_rgb(torch.tensor([3000.0, math.nan])), r"kelvin: expected finite values in \(0, inf\), got nan at index \[1\]"),
+        (lambda f: f.cct_to_rgb(torch.tensor([-5.0])), "kelvin: .* got -5"),
+        (lambda f: f.blur_light_source(torch.ones(2, 3, 8, 8), torch.tensor([1.0, -1.0])), "sigma: .* got -1"),
+        (lambda f: f.blur_light_source(torch.ones(1, 3, 8, 8), math.inf), "sigma: .* got inf"),
+    ],
+)
+def test_light_source_ops_refuse_nan_and_negative_parameters(call, message):
+    from daynight_aug.functional import flare
+
+    with pytest.raises(ValueError, match=message):
+        call(flare)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .._checks import POSITIVE, check_parameter
 from .color import per_sample, safe_pow
 
 BANK_GAMMA = 2.2
@@ -78,8 +79,9 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
     All samples share one kernel size, ``2 * ceil(3 * max_sigma) + 1`` (default: the largest
     ``sigma`` of the batch), and each gets exactly its own normalised Gaussian (kornia, zero
     border: no light outside the square). Pass the largest sigma a caller can draw as
-    ``max_sigma`` to make the result independent of the batch.
+    ``max_sigma`` to make the result independent of the batch. ``sigma`` is finite and > 0.
     """
+    check_parameter(sigma, "sigma", POSITIVE)
     sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
     size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
     if size < 3:
@@ -160,7 +162,9 @@ def cct_to_rgb(kelvin: torch.Tensor) -> torch.Tensor:
     """Linear sRGB (max 1) of colour temperatures ``kelvin`` (any shape), from :func:`cct_table`.
 
     Linear interpolation between 25 K grid points (colour changes by < 0.3 % per step).
+    ``kelvin`` is finite and > 0; values outside the table's 1700-7000 K take its end colours.
     """
+    check_parameter(kelvin, "kelvin", POSITIVE)
     grid, rgb = cct_table()
     k = kelvin.float().clamp(float(grid[0]), float(grid[-1]))
     pos = (k - grid[0]) / (grid[1] - grid[0])
