@@ -131,14 +131,31 @@ def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size,
     return out.index_add_(0, owner, placed)
 
 
-def composite_gamma(image, light_sum, darken, gamma) -> torch.Tensor:
+def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False) -> torch.Tensor:
     """Paper Eq. 4: ``clip(((s_d I) ** g_f + light_sum) ** (1 / g_f), 0, 1)``.
 
     ``image`` sRGB-like (B, 3, H, W); ``light_sum`` the summed light sources already raised to
-    ``g_f`` (B, 3, H, W); ``darken`` ``s_d`` and ``gamma`` ``g_f`` per-sample (B,).
+    ``g_f`` (B, 3, H, W), i.e. the light added in the compositing's linear space; ``darken``
+    ``s_d`` and ``gamma`` ``g_f`` per-sample (B,).
+
+    ``rolloff=True`` replaces the hard clip of the added light by :func:`soft_add`: the excess
+    fills the headroom above the darkened image smoothly instead of turning flat white.
     """
-    linear = safe_pow(image * per_sample(darken, image), gamma) + light_sum
+    base = safe_pow(image * per_sample(darken, image), gamma)
+    linear = soft_add(base, light_sum) if rolloff else base + light_sum
     return torch.clamp(safe_pow(linear, 1.0 / per_sample(gamma, image)), 0.0, 1.0)
+
+
+def soft_add(base: torch.Tensor, excess: torch.Tensor) -> torch.Tensor:
+    """``base + h (1 - exp(-excess / h))`` with headroom ``h = 1 - base``: a highlight shoulder.
+
+    Linear values ``base`` in [0, 1] and added light ``excess`` >= 0. Pixels without added light
+    are unchanged, small additions pass with slope 1, and the sum approaches the white level
+    without reaching it, so a lit surface keeps its gradient where a hard clip makes a flat
+    white patch (the added light reaches 99 % of the headroom at ``excess = 4.6 h``).
+    """
+    headroom = (1.0 - base).clamp(min=1e-6)
+    return base + headroom * -torch.expm1(-excess / headroom)
 
 
 def encode_light_source(light: torch.Tensor, gamma) -> torch.Tensor:

@@ -33,6 +33,7 @@ __all__ = [
     "backproject",
     "depth_to_normals",
     "depth_to_normals_and_mask",
+    "ground_plane",
     "ground_scale",
     "light_depth_limit",
     "light_positions",
@@ -386,6 +387,105 @@ def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
     return n, h
 
 
+def ground_plane(
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    normals: torch.Tensor | None = None,
+    mask: torch.Tensor | None = None,
+    max_angle_deg: float = 10.0,
+    min_pixels: int = 100,
+    *,
+    inlier_tolerance: float = 0.1,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The ground plane seen in a depth map: its normal, the camera's height above it, and
+    whether it was found (the estimator of :func:`ground_scale`, which documents it).
+
+    Parameters are those of :func:`ground_scale`, without the camera height.
+
+    Returns
+    -------
+    normal : torch.Tensor
+        ``(B, 3)`` unit normal of the ground facing the camera (``~(0, -1, 0)``: up in the OpenCV
+        frame), float64; NaN or meaningless where ``found`` is False.
+    height : torch.Tensor
+        ``(B,)`` camera height ``H'_c`` above the plane in the units of ``depth``, float64: a
+        point ``P`` lies ``height + normal . P`` above the ground.
+    found : torch.Tensor
+        ``(B,)`` bool, False where there are too few ground pixels, the plane is not within
+        ``max_angle_deg`` of level, or the height is not finite and positive.
+    """
+    depth_c = _check_depth(depth)
+    b, _, hh, ww = depth_c.shape
+    out_dtype, device = depth_c.dtype, depth_c.device
+    k = _check_intrinsics(intrinsics, b, torch.float64, device, f"depth {tuple(depth_c.shape)}")
+    if isinstance(max_angle_deg, bool) or not isinstance(max_angle_deg, (int, float)) or not 0 < max_angle_deg < 90:
+        raise ValueError(f"max_angle_deg: expected a number in (0, 90) degrees, got {max_angle_deg!r}")
+    if isinstance(min_pixels, bool) or not isinstance(min_pixels, int) or min_pixels < 3:
+        raise ValueError(f"min_pixels: expected an int >= 3, got {min_pixels!r}")
+    if not isinstance(inlier_tolerance, (int, float)) or not 0 < inlier_tolerance < 1:
+        raise ValueError(f"inlier_tolerance: expected a number in (0, 1), got {inlier_tolerance!r}")
+
+    if mask is None:
+        allowed = torch.ones((b, 1, hh, ww), dtype=torch.bool, device=device)
+    else:
+        if not isinstance(mask, torch.Tensor):
+            raise TypeError(f"mask: expected a torch.Tensor, got {type(mask).__name__}")
+        if mask.dtype != torch.bool:
+            raise TypeError(f"mask: expected a bool tensor, got {mask.dtype}")
+        if mask.shape != (b, 1, hh, ww):
+            raise ValueError(f"mask: expected shape {(b, 1, hh, ww)} like depth, got {tuple(mask.shape)}")
+        allowed = mask.to(device)
+
+    if normals is None:
+        normals_c, has_normal = depth_to_normals_and_mask(depth_c, k.to(out_dtype))
+    else:
+        check_tensor(normals, "normals")
+        if normals.shape != (b, 3, hh, ww):
+            raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
+        normals_c, has_normal = _normalise(normals.to(device=device, dtype=out_dtype), torch.ones_like(allowed))
+
+    # float64 from here: the plane fits sum over all pixels
+    d64 = depth_c.to(torch.float64)
+    valid = _valid_depth(d64)
+    points = torch.where(valid, d64, torch.zeros((), dtype=torch.float64, device=device)) * _pixel_rays(k, hh, ww)
+    points = points.reshape(b, 3, hh * ww)
+    nrm = normals_c.to(torch.float64).reshape(b, 3, hh * ww)
+    base = (valid & allowed).reshape(b, hh * ww)
+
+    cos_max = math.cos(math.radians(max_angle_deg))
+    has_normal_flat = has_normal.reshape(b, hh * ww)
+    candidates = base & has_normal_flat & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
+    n_candidates = candidates.sum(dim=-1)
+
+    n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
+    n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
+    h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
+
+    def on_plane(n, h, tolerance):
+        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
+        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
+        facing = (n.unsqueeze(-1) * nrm).sum(dim=1) >= cos_max
+        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
+        return base & has_normal_flat & facing & close, heights
+
+    for factor in (4.0, 2.0, 1.0):
+        inliers, _ = on_plane(n, h, factor * inlier_tolerance)
+        n, h = _fit_plane(points, inliers)
+
+    inliers, heights = on_plane(n, h, inlier_tolerance)
+    estimate = _masked_median(heights, inliers)
+
+    upright = -n[:, 1] >= cos_max  # NaN compares False
+    ok = (
+        (n_candidates >= min_pixels)
+        & (inliers.sum(dim=-1) >= min_pixels)
+        & upright
+        & torch.isfinite(estimate)
+        & (estimate > 0)
+    )
+    return n, estimate, ok
+
+
 def ground_scale(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
@@ -469,80 +569,16 @@ def ground_scale(
     result is formed, so a float32 batch gives the same bits as its samples one at a time.
     """
     depth_c = _check_depth(depth)
-    b, _, hh, ww = depth_c.shape
-    out_dtype, device = depth_c.dtype, depth_c.device
-    k = _check_intrinsics(intrinsics, b, torch.float64, device, f"depth {tuple(depth_c.shape)}")
-    height = _positive_batch_param(camera_height, b, "camera_height", device, torch.float64)
-    if isinstance(max_angle_deg, bool) or not isinstance(max_angle_deg, (int, float)) or not 0 < max_angle_deg < 90:
-        raise ValueError(f"max_angle_deg: expected a number in (0, 90) degrees, got {max_angle_deg!r}")
-    if isinstance(min_pixels, bool) or not isinstance(min_pixels, int) or min_pixels < 3:
-        raise ValueError(f"min_pixels: expected an int >= 3, got {min_pixels!r}")
-    if not isinstance(inlier_tolerance, (int, float)) or not 0 < inlier_tolerance < 1:
-        raise ValueError(f"inlier_tolerance: expected a number in (0, 1), got {inlier_tolerance!r}")
+    b = depth_c.shape[0]
+    height = _positive_batch_param(camera_height, b, "camera_height", depth_c.device, torch.float64)
     if not isinstance(default_scale, (int, float)) or not (math.isfinite(default_scale) and default_scale > 0):
         raise ValueError(f"default_scale: expected a finite number > 0, got {default_scale!r}")
-
-    if mask is None:
-        allowed = torch.ones((b, 1, hh, ww), dtype=torch.bool, device=device)
-    else:
-        if not isinstance(mask, torch.Tensor):
-            raise TypeError(f"mask: expected a torch.Tensor, got {type(mask).__name__}")
-        if mask.dtype != torch.bool:
-            raise TypeError(f"mask: expected a bool tensor, got {mask.dtype}")
-        if mask.shape != (b, 1, hh, ww):
-            raise ValueError(f"mask: expected shape {(b, 1, hh, ww)} like depth, got {tuple(mask.shape)}")
-        allowed = mask.to(device)
-
-    if normals is None:
-        normals_c, has_normal = depth_to_normals_and_mask(depth_c, k.to(out_dtype))
-    else:
-        check_tensor(normals, "normals")
-        if normals.shape != (b, 3, hh, ww):
-            raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
-        normals_c, has_normal = _normalise(normals.to(device=device, dtype=out_dtype), torch.ones_like(allowed))
-
-    # float64 from here: the plane fits sum over all pixels
-    d64 = depth_c.to(torch.float64)
-    valid = _valid_depth(d64)
-    points = torch.where(valid, d64, torch.zeros((), dtype=torch.float64, device=device)) * _pixel_rays(k, hh, ww)
-    points = points.reshape(b, 3, hh * ww)
-    nrm = normals_c.to(torch.float64).reshape(b, 3, hh * ww)
-    base = (valid & allowed).reshape(b, hh * ww)
-
-    cos_max = math.cos(math.radians(max_angle_deg))
-    has_normal_flat = has_normal.reshape(b, hh * ww)
-    candidates = base & has_normal_flat & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
-    n_candidates = candidates.sum(dim=-1)
-
-    n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
-    n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
-    h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
-
-    def on_plane(n, h, tolerance):
-        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
-        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
-        facing = (n.unsqueeze(-1) * nrm).sum(dim=1) >= cos_max
-        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
-        return base & has_normal_flat & facing & close, heights
-
-    for factor in (4.0, 2.0, 1.0):
-        inliers, _ = on_plane(n, h, factor * inlier_tolerance)
-        n, h = _fit_plane(points, inliers)
-
-    inliers, heights = on_plane(n, h, inlier_tolerance)
-    estimate = _masked_median(heights, inliers)
-
-    upright = -n[:, 1] >= cos_max  # NaN compares False
-    ok = (
-        (n_candidates >= min_pixels)
-        & (inliers.sum(dim=-1) >= min_pixels)
-        & upright
-        & torch.isfinite(estimate)
-        & (estimate > 0)
+    _, estimate, ok = ground_plane(
+        depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance
     )
     safe_estimate = torch.where(ok, estimate, height / default_scale)
     scale = torch.where(ok, height / safe_estimate, torch.full_like(height, float(default_scale)))
-    return scale.to(out_dtype), ~ok, safe_estimate.to(out_dtype)
+    return scale.to(depth_c.dtype), ~ok, safe_estimate.to(depth_c.dtype)
 
 
 # --------------------------------------------------------------------------------------------

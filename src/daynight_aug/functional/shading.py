@@ -1,4 +1,9 @@
-"""Re-rendered reflections of the placed lights: coarse material and Phong shading.
+"""Re-rendered reflections of the placed lights: two lighting models.
+
+``"paper"`` lighting: the paper's coarse material and Phong shading (:func:`coarse_material`,
+:func:`phong_reflections`). ``"physical"`` lighting: albedo from the linear day image and a
+point light of stated intensity on a Lambertian + dielectric-specular surface
+(:func:`albedo`, :func:`physical_reflections`).
 
 Paper (Yang et al., IJCAI 2024), appendix "Details of Re-rendering":
 
@@ -18,7 +23,23 @@ The paper's ``C2`` is not masked by ``N . L > 0``, so a light behind a surface w
 highlight (``R`` is then the reflection of a vector coming through the surface); as in standard
 Phong shading, this library sets ``C2 = 0`` where ``N . L <= 0``.
 
-``I_R`` is added to the image in the compositing's linear space (see ``BrightnessPeak``).
+The paper adds ``I_R`` to the composited image after Eq. 4 (its Eq. 6, in the encoded output);
+``BrightnessPeak(lighting="paper")`` does so.
+
+Physical model (``lighting="physical"``), all in linear light of the compositing space, for a
+point light of radiant intensity ``J`` in *white level x m^2* (a white Lambertian surface facing
+the light 1 m away renders at ``J`` times the white level of the output; see ``docs/rerender.md``
+for street lamps and headlights in these units), ``E = J max(0, N . L) / max(r, r_min)^2``::
+
+    I_R = I_F E ((1 - F0) rho + F(V . H) (n + 8) / 8 (N . H)^n)
+
+with ``rho`` <= 1 the linear albedo, ``H = norm(L + V)``, Schlick's Fresnel
+``F = F0 + (1 - F0)(1 - V . H)^5`` (``F0 = 0.04``: glass, paint, asphalt and other dielectrics)
+and the normalised Blinn-Phong lobe (Akenine-Moller et al., *Real-Time Rendering*, 4th ed.,
+Sec. 9.8: ``(n + 8) / (8 pi)``; the ``pi`` is folded into the unit of ``J``). Energy is
+conserved: the diffuse and specular parts together reflect at most what a surface receives.
+``r_min`` (0.5 m by default) keeps a surface from ever being closer to a light's centre than a
+lamp's own size.
 """
 
 from __future__ import annotations
@@ -28,6 +49,10 @@ import torch
 from .color import per_sample, safe_pow
 
 K_D, K_S, SHININESS = 2.0, 5.0, 8.0
+# Normal-incidence Fresnel reflectance of dielectrics (refractive index ~1.5): glass, paint, asphalt.
+SPECULAR_F0 = 0.04
+# Metres: the closest a surface may come to a light's centre (about a lamp head's size).
+MIN_LIGHT_DISTANCE = 0.5
 
 
 def box_mean3(x: torch.Tensor) -> torch.Tensor:
@@ -62,6 +87,17 @@ def coarse_material(image: torch.Tensor, k_d: float = K_D, k_s: float = K_S) -> 
     return diffuse, specular
 
 
+def albedo(linear_image: torch.Tensor) -> torch.Tensor:
+    """Diffuse albedo ``rho`` (B, 3, H, W) in [0, 1] from a *linear* day image (B, 3, H, W).
+
+    Assumes the day image is well exposed under even light: a pixel's linear value is its
+    albedo times an illumination <= 1, so no surface reflects more than it receives (the paper's
+    ``K_d`` instead divides the colour by its maximum channel, which makes a black tyre a 200 %
+    white reflector). The same 3x3 mean as the paper's ``avgpool``.
+    """
+    return box_mean3(linear_image).clamp(0.0, 1.0)
+
+
 def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Dot product over dim 1 of (B, 3, ...) tensors, written out (no strided reduction)."""
     return a[:, 0:1] * b[:, 0:1] + a[:, 1:2] * b[:, 1:2] + a[:, 2:3] * b[:, 2:3]
@@ -70,6 +106,21 @@ def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def _normalise(v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     norm = torch.sqrt(_dot(v, v))
     return v / norm.clamp(min=1e-12), norm
+
+
+def _per_light(points: torch.Tensor, normals: torch.Tensor, light_position: torch.Tensor):
+    """Shared Phong geometry: yields ``(i, L, r, N . L, V, valid)`` for each light slot ``i``.
+
+    Invalid points or normals (non-finite) become zero vectors, so every term is finite there;
+    ``valid`` (B, 1, H, W) says where they were valid.
+    """
+    valid = torch.isfinite(points).all(1, keepdim=True) & torch.isfinite(normals).all(1, keepdim=True)
+    p = torch.where(valid, points, torch.zeros((), dtype=points.dtype, device=points.device))
+    n = torch.where(valid, normals, torch.zeros((), dtype=normals.dtype, device=normals.device))
+    view, _ = _normalise(-p)
+    for i in range(light_position.shape[1]):  # a few lights (<= 4 by default); batched over images
+        to_light, r = _normalise(light_position[:, i, :, None, None] - p)
+        yield i, n, to_light, r, _dot(n, to_light), view, valid
 
 
 def phong_reflections(
@@ -97,14 +148,9 @@ def phong_reflections(
 
     Pixels with invalid points or normals get no reflection (0); the output is finite.
     """
-    valid = torch.isfinite(points).all(1, keepdim=True) & torch.isfinite(normals).all(1, keepdim=True)
-    p = torch.where(valid, points, torch.zeros((), dtype=points.dtype, device=points.device))
-    n = torch.where(valid, normals, torch.zeros((), dtype=normals.dtype, device=normals.device))
-    view, _ = _normalise(-p)
-    total = torch.zeros_like(p)
-    for i in range(light_position.shape[1]):  # a few lights (<= 4 by default); batched over images
-        to_light, r = _normalise(light_position[:, i, :, None, None] - p)
-        n_dot_l = _dot(n, to_light)
+    total = torch.zeros_like(diffuse)
+    valid = None
+    for i, n, to_light, r, n_dot_l, view, valid in _per_light(points, normals, light_position):
         mirror, _ = _normalise(2 * n_dot_l * n - to_light)
         inv_r2 = 1.0 / r.square().clamp(min=1e-6)
         lit = n_dot_l > 0  # a light behind the surface neither diffuses nor glints
@@ -112,4 +158,45 @@ def phong_reflections(
         c2 = safe_pow(_dot(mirror, view).clamp(min=0), shininess, floor=1e-30) * inv_r2 * lit
         weight = (light_mask[:, i] * per_sample(light_scale, light_mask[:, i].float())).reshape(-1, 1, 1, 1)
         total = total + weight * light_rgb[:, i, :, None, None] * (diffuse * c1 + specular * c2)
-    return total * valid
+    return total if valid is None else total * valid
+
+
+def physical_reflections(
+    points: torch.Tensor,
+    normals: torch.Tensor,
+    albedo: torch.Tensor,
+    light_position: torch.Tensor,
+    light_rgb: torch.Tensor,
+    light_intensity: torch.Tensor,
+    shininess: float = 16.0,
+    specular_f0: float = SPECULAR_F0,
+    min_distance: float = MIN_LIGHT_DISTANCE,
+) -> torch.Tensor:
+    """Sum over lights of the physical model's reflected radiance (module docstring), (B, 3, H, W).
+
+    Parameters
+    ----------
+    points : (B, 3, H, W) metric 3-D points (camera frame, metres); NaN where invalid.
+    normals : (B, 3, H, W) unit normals facing the camera; NaN or zero where invalid.
+    albedo : (B, 3, H, W) linear diffuse albedo in [0, 1] (:func:`albedo`).
+    light_position : (B, N, 3) light positions in metres.
+    light_rgb : (B, N, 3) light colours ``I_F`` (linear, max 1).
+    light_intensity : (B, N) radiant intensity ``J`` in white level x m^2; 0 for empty slots.
+    shininess : Blinn-Phong exponent ``n`` (>= 0).
+    specular_f0 : Fresnel reflectance at normal incidence, in [0, 1].
+    min_distance : metres, > 0: distances below it count as it (``r_min``).
+
+    Returns linear radiance in white levels of the output (>= 0, finite); invalid pixels get 0.
+    """
+    total = torch.zeros_like(albedo)
+    valid = None
+    norm = (shininess + 8.0) / 8.0
+    for i, n, to_light, r, n_dot_l, view, valid in _per_light(points, normals, light_position):
+        irradiance = n_dot_l.clamp(min=0) * light_intensity[:, i].reshape(-1, 1, 1, 1) / r.clamp(min=min_distance).square()
+        half, _ = _normalise(to_light + view)
+        v_dot_h = _dot(view, half).clamp(0.0, 1.0)
+        fresnel = specular_f0 + (1.0 - specular_f0) * safe_pow(1.0 - v_dot_h, 5.0, floor=1e-30)
+        lobe = norm * safe_pow(_dot(n, half).clamp(min=0), shininess, floor=1e-30)
+        reflectance = (1.0 - specular_f0) * albedo + fresnel * lobe
+        total = total + light_rgb[:, i, :, None, None] * irradiance * reflectance
+    return total if valid is None else total * valid

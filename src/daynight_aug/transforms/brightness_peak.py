@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from .._checks import check_tensor
 from ..functional import flare as fn
 from ..functional import geometry, shading
+from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
 from ..sampling import check_range, log_uniform
@@ -18,6 +19,10 @@ from ..sampling import uniform as draw_uniform
 from .base import RandomTransform, batch_size_of
 
 COLOUR_MODES = ("image", "cct")
+LIGHTING_MODELS = ("physical", "paper")
+PLACEMENTS = ("height", "paper")
+# Blinn-Phong exponent of the physical model's specular lobe (a soft sheen of paint or asphalt).
+PHYSICAL_SHININESS = 16.0
 # The light-source blur sigma is given in pixels of a 512 px light source (Flare7K-like scale).
 BLUR_REFERENCE_SIZE = 512
 
@@ -39,14 +44,20 @@ class BrightnessPeakParams(Params):
     tinted (bool), cct (K): the light source recoloured to that colour temperature when tinted.
     light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1).
     light_mask : (B, N) which of the N slots hold a light.
-    light_depth_fraction : (B, N) each light's depth as a fraction of its limit
-        ``min(scene depth at p_i, max_light_depth)`` (re-rendering).
+    light_depth_fraction : (B, N) the placement draw of each light, in (0, 1]: its depth as a
+        fraction of the allowed range (``placement="paper"``), or its height within the
+        street-lamp or headlight height range (``placement="height"``); see ``resolve``.
+    light_intensity : (B, N) radiant intensity ``J`` of each light in white level x m^2
+        (``lighting="physical"``).
+    background_darken : (B,) extra factor on sky and far background (invalid depth or beyond
+        ``far_depth``), multiplying ``s_d`` there; 1 leaves them as the rest.
 
     Filled in from the depth by ``resolve`` (0 until then, and when no depth is given; 0 rather
     than NaN keeps the record strict JSON):
 
     metric_scale : (B,) metres per depth unit (1 for metric depth).
-    scale_fallback : (B,) bool, True where no ground was found and the depth was taken as metric.
+    scale_fallback : (B,) bool, True where up-to-scale depth showed no ground to make it metric:
+        that sample gets no reflections (never silently taken as metric).
     light_position : (B, N, 3) light positions ``P_i`` in metres (camera frame).
     """
 
@@ -66,6 +77,8 @@ class BrightnessPeakParams(Params):
     light_xy: torch.Tensor
     light_mask: torch.Tensor
     light_depth_fraction: torch.Tensor
+    light_intensity: torch.Tensor
+    background_darken: torch.Tensor
     metric_scale: torch.Tensor
     scale_fallback: torch.Tensor
     light_position: torch.Tensor
@@ -82,7 +95,8 @@ class BrightnessPeakParams(Params):
 
 
 class BrightnessPeak(RandomTransform):
-    """Street lights and headlights composited onto a day image in gamma space (paper Eq. 4).
+    """Street lights and headlights composited onto a day image in gamma space (paper Eq. 4),
+    and, given depth, their reflections on the scene (paper Sec. 3.3 "Re-rendering").
 
     Per image (paper Sec. 3.3 and appendix; every range a constructor argument)::
 
@@ -93,8 +107,24 @@ class BrightnessPeak(RandomTransform):
         I_L = ((s_d I) ** g_f + sum_i ss(L_S, s_F, p_i) ** g_f) ** (1 / g_f),  p_i uniform
 
     ``ss`` scales ``L_S`` to a square of side ``s_F`` times the image's long side centred at
-    ``p_i``. Reflections of the lights on the scene (re-rendering from depth) come in a later
-    release; this transform composites the light sources only.
+    ``p_i``.
+
+    Re-rendering: call with ``depth`` ``(B, 1, H, W)`` and ``intrinsics`` ``(B, 3, 3)`` (pixels
+    of this image). Light ``i`` sits on the ray through ``p_i`` (so its reflections match its
+    light source), at a depth set by ``placement``. Two lighting models (``docs/rerender.md``):
+
+    * ``"physical"`` (default): albedo from the linear day image (<= 1), Lambertian diffuse plus
+      a dielectric specular lobe (``F0 = 0.04``, energy-conserving), each light of radiant
+      intensity ``J ~ logU(light_intensity_range)`` in white level x m^2, surfaces never
+      nearer than ``min_light_distance`` to a light. The reflections are added with the light
+      sources in Eq. 4's linear space (light adds in linear light), and the sum rolls off
+      softly toward white (``functional.flare.soft_add``) instead of clipping.
+    * ``"paper"``: the paper's coarse material (``K_d = k_d I_p / max_c I_p``,
+      ``K_s = k_s mean_c I_p``) and Phong terms, ``I_R = s_F I_F (K_d C1 + K_s C2)`` with
+      ``r`` in metres, added after Eq. 4 as the paper's Eq. 6 (``I_LR = I_L + sum_i I_R``),
+      hard clip. The library's fixes stay: exact normals (``normals="paper"`` for the paper's),
+      the scale ``H_c / H'_c`` (the paper prints it inverted), no highlight from a light behind
+      a surface.
 
     Parameters
     ----------
@@ -112,33 +142,61 @@ class BrightnessPeak(RandomTransform):
     light_resolution : int
         Side in pixels at which light sources are augmented before placement (speed; bank
         images are resized once to it and kept in memory).
+    lighting : {"physical", "paper"}
+        The lighting model of the reflections (above).
+    placement : {"height", "paper"}, optional
+        Where a light sits on its ray. ``"height"`` (default with physical lighting): lights
+        seen above the horizon are street lamps ``street_lamp_height`` metres above the ground
+        plane, lights below it are headlights ``headlight_height`` metres above the road (the
+        ground plane is fitted to the depth; where none is found, the paper's rule is used).
+        ``"paper"`` (default with paper lighting): depth ``z`` a fraction
+        ``U(depth_fraction_range)`` of ``min(scene depth at p_i, max_light_depth)``. Either way
+        a light stays at least ``min_light_distance`` in front of the surface behind it (half
+        the surface's depth when that is nearer than twice the distance).
     depth_fraction_range : (float, float)
-        Re-rendering: a light's depth is this fraction (uniform) of ``min(scene depth at p_i,
-        max_light_depth)``, so it sits in front of the surface it is seen against. The paper
-        only bounds it; the default keeps lights near the surfaces, like lamps on poles.
+        Paper placement: fractions in [0, 1] (paper: the whole ``(0, limit]``).
+    street_lamp_height, headlight_height : (float, float)
+        Height placement: metres above the ground (street lamps 4-10 m, EN 13201 lighting
+        classes; headlights 0.5-1.2 m, UN ECE R48 mounts low beams 0.5-1.2 m high).
     max_light_depth : float
         Farthest light in metres (paper: 25 m).
-    k_d, k_s, shininess : float
-        Coarse-material and Phong constants (paper: 2, 5, 8).
+    light_intensity_range : (float, float)
+        Physical lighting: radiant intensity ``J`` of a light in white level x m^2, log-uniform.
+    min_light_distance : float
+        Physical lighting and placement: metres, > 0.
+    specular_f0 : float
+        Physical lighting: Fresnel reflectance at normal incidence, in [0, 1] (dielectrics 0.04).
+    rolloff : bool, optional
+        Soft highlight shoulder instead of the hard clip; default: on for physical, off for paper.
+    k_d, k_s : float
+        Paper lighting: coarse-material constants (paper: 2, 5), >= 0.
+    shininess : float, optional
+        Specular exponent, >= 0 (paper's Phong: 8, the default with paper lighting; 16 for the
+        physical Blinn-Phong lobe).
     normals : {"exact", "paper"}
         Surface normals from the back-projected point cloud (default), or the paper's
         orthographic formula (see ``functional.geometry.depth_to_normals``).
     reflection_gain : float
-        Multiplies the reflections (1 reproduces the paper). The paper's ``1 / r^2`` with ``r`` in
-        metres was tuned for street scenes with lights up to 25 m away; in a room (lights 1-5 m
-        from the surfaces) reflections saturate, and a gain of ~0.2 looks natural.
+        Multiplies the reflections, >= 0 (1: the model as stated).
+    background_darken_range : (float, float)
+        With depth: an extra factor on ``s_d`` for sky and far background (invalid depth or
+        beyond ``far_depth`` metres), in (0, 1]. Default (1, 1): none (paper).
+    far_depth : float
+        Metres beyond which the background counts as far.
+    on_scale_failure : {"skip", "raise"}
+        Up-to-scale depth in which no ground plane is found cannot be made metric: skip that
+        sample's reflections (recorded as ``scale_fallback``), or raise.
     shading_scale : float
         Resolution of the shading pass relative to the image (reflections are smooth; the
         result is upsampled bilinearly and masked by the full-resolution depth's validity).
         1 shades every pixel.
 
-    Re-rendering (paper "Re-rendering"): call with ``depth`` ``(B, 1, H, W)`` and ``intrinsics``
-    ``(B, 3, 3)`` (pixels of this image). With ``camera_height`` (metres, default KITTI's
-    1.65) the depth may be up to scale: it is made metric from the ground plane; pass
-    ``camera_height=None`` for depth already in metres. ``flat_ground=True`` without depth
-    assumes a level ground plane at ``camera_height`` (and KITTI-like intrinsics if none are
-    given) so images without depth still get road reflections. Invalid depth (0, inf, NaN)
-    gets no reflection. Without depth only the light sources are composited.
+    With ``camera_height`` (metres, default KITTI's 1.65) the depth may be up to scale: it is
+    made metric from the ground plane; pass ``camera_height=None`` for depth already in metres.
+    ``flat_ground=True`` without depth assumes a level ground plane at ``camera_height`` (and
+    KITTI-like intrinsics if none are given) so images without depth still get road reflections.
+    Invalid depth (0, inf, NaN) gets no reflection. Without depth only the light sources are
+    composited.
     """
 
     def __init__(
@@ -155,13 +213,24 @@ class BrightnessPeak(RandomTransform):
         colour: str = "image",
         cct_probability: float = 1.0,
         light_resolution: int = 256,
-        depth_fraction_range=(0.5, 1.0),
+        lighting: str = "physical",
+        placement: str | None = None,
+        depth_fraction_range=(0.0, 1.0),
+        street_lamp_height=(4.0, 10.0),
+        headlight_height=(0.5, 1.2),
         max_light_depth: float = 25.0,
+        light_intensity_range=(1.0, 10.0),
+        min_light_distance: float = shading.MIN_LIGHT_DISTANCE,
+        specular_f0: float = shading.SPECULAR_F0,
+        rolloff: bool | None = None,
         k_d: float = shading.K_D,
         k_s: float = shading.K_S,
-        shininess: float = shading.SHININESS,
+        shininess: float | None = None,
         normals: str = "exact",
         reflection_gain: float = 1.0,
+        background_darken_range=(1.0, 1.0),
+        far_depth: float = 60.0,
+        on_scale_failure: str = "skip",
         shading_scale: float = 0.5,
     ):
         if bank is None:
@@ -189,18 +258,31 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"light_resolution: expected an int >= 8, got {light_resolution}")
         self.colour, self.cct_probability = colour, float(cct_probability)
         self.light_resolution = int(light_resolution)
-        self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range")
-        if self.depth_fraction_range[1] > 1:
-            raise ValueError(f"depth_fraction_range: expected fractions in (0, 1], got {depth_fraction_range!r}")
-        if not max_light_depth > 0:
-            raise ValueError(f"max_light_depth: expected metres > 0, got {max_light_depth}")
-        if normals not in ("exact", "paper"):
-            raise ValueError(f"normals: expected 'exact' or 'paper', got {normals!r}")
-        self.max_light_depth, self.normals = float(max_light_depth), normals
-        self.k_d, self.k_s, self.shininess = float(k_d), float(k_s), float(shininess)
-        if not reflection_gain >= 0:
-            raise ValueError(f"reflection_gain: expected a factor >= 0, got {reflection_gain}")
-        self.reflection_gain = float(reflection_gain)
+        self.lighting = _choice(lighting, LIGHTING_MODELS, "lighting")
+        physical = self.lighting == "physical"
+        self.placement = _choice(("height" if physical else "paper") if placement is None else placement, PLACEMENTS, "placement")
+        self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range", positive=False)
+        if not (self.depth_fraction_range[0] >= 0 and 0 < self.depth_fraction_range[1] <= 1):
+            raise ValueError(f"depth_fraction_range: expected fractions in [0, 1] with max > 0, got {depth_fraction_range!r}")
+        self.street_lamp_height = check_range(street_lamp_height, "street_lamp_height")
+        self.headlight_height = check_range(headlight_height, "headlight_height")
+        self.max_light_depth = _positive(max_light_depth, "max_light_depth")
+        self.light_intensity_range = check_range(light_intensity_range, "light_intensity_range")
+        self.min_light_distance = _positive(min_light_distance, "min_light_distance")
+        self.specular_f0 = _non_negative(specular_f0, "specular_f0")
+        if self.specular_f0 > 1:
+            raise ValueError(f"specular_f0: expected a reflectance in [0, 1], got {specular_f0!r}")
+        self.rolloff = physical if rolloff is None else bool(rolloff)
+        self.k_d, self.k_s = _non_negative(k_d, "k_d"), _non_negative(k_s, "k_s")
+        default_shininess = shading.SHININESS if not physical else PHYSICAL_SHININESS
+        self.shininess = _non_negative(default_shininess if shininess is None else shininess, "shininess")
+        self.normals = _choice(normals, ("exact", "paper"), "normals")
+        self.reflection_gain = _non_negative(reflection_gain, "reflection_gain")
+        self.background_darken_range = check_range(background_darken_range, "background_darken_range")
+        if self.background_darken_range[1] > 1:
+            raise ValueError(f"background_darken_range: expected factors in (0, 1], got {background_darken_range!r}")
+        self.far_depth = _positive(far_depth, "far_depth")
+        self.on_scale_failure = _choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
         if not 0 < shading_scale <= 1:
             raise ValueError(f"shading_scale: expected a resolution factor in (0, 1], got {shading_scale}")
         self.shading_scale = float(shading_scale)
@@ -209,20 +291,21 @@ class BrightnessPeak(RandomTransform):
     def config(self) -> dict:
         """JSON-safe constructor arguments, the bank by its description (``bank.describe()``):
         ``BrightnessPeak(bank=flares.from_description(c.pop("bank")), **c)`` rebuilds it."""
-        ranges = ("scale", "intensity", "darken", "gamma", "brightness", "contrast", "saturation", "blur", "depth_fraction")
+        ranges = (
+            "scale", "intensity", "darken", "gamma", "brightness", "contrast", "saturation", "blur",
+            "depth_fraction", "light_intensity", "background_darken",
+        )
+        names = (
+            "colour", "cct_probability", "light_resolution", "lighting", "placement", "max_light_depth",
+            "min_light_distance", "specular_f0", "rolloff", "k_d", "k_s", "shininess", "normals",
+            "reflection_gain", "far_depth", "on_scale_failure", "shading_scale",
+        )
         return {
             "bank": self.bank.describe(),
             **{f"{r}_range": list(getattr(self, f"{r}_range")) for r in ranges},
-            "colour": self.colour,
-            "cct_probability": self.cct_probability,
-            "light_resolution": self.light_resolution,
-            "max_light_depth": self.max_light_depth,
-            "k_d": self.k_d,
-            "k_s": self.k_s,
-            "shininess": self.shininess,
-            "normals": self.normals,
-            "reflection_gain": self.reflection_gain,
-            "shading_scale": self.shading_scale,
+            "street_lamp_height": list(self.street_lamp_height),
+            "headlight_height": list(self.headlight_height),
+            **{name: getattr(self, name) for name in names},
         }
 
     @property
@@ -243,7 +326,9 @@ class BrightnessPeak(RandomTransform):
         light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))
         cct = _sample_cct(b, generator)
         tinted = torch.rand(b, generator=generator) < self.cct_probability
-        fraction = uniform(self.depth_fraction_range, (b, self.max_lights))
+        placement_draw = 1.0 - uniform((0.0, 1.0), (b, self.max_lights))  # (0, 1]
+        light_intensity = log_uniform(self.light_intensity_range, (b, self.max_lights), generator)
+        background = uniform(self.background_darken_range)
         n = int(count.max())
         return BrightnessPeakParams(
             scale=scale,
@@ -261,7 +346,9 @@ class BrightnessPeak(RandomTransform):
             cct=cct,
             light_xy=light_xy[:, :n].contiguous(),
             light_mask=(slots[None, :n] < count[:, None]),
-            light_depth_fraction=fraction[:, :n].contiguous(),
+            light_depth_fraction=placement_draw[:, :n].contiguous(),
+            light_intensity=light_intensity[:, :n] * (slots[None, :n] < count[:, None]),
+            background_darken=background,
             metric_scale=torch.zeros(b),
             scale_fallback=torch.zeros(b, dtype=torch.bool),
             light_position=torch.zeros(b, n, 3),
@@ -300,18 +387,35 @@ class BrightnessPeak(RandomTransform):
             image_size=(h, w),
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
-        if scene is not None:
-            if not params.resolved:
-                params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
-            depth, intrinsics, _ = scene
-            light_sum = light_sum + self.reflections(image, params, lights, depth * params.metric_scale.reshape(-1, 1, 1, 1), intrinsics)
-        return fn.composite_gamma(image, light_sum, params.darken, params.gamma)
+        if scene is None:
+            return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff)
+        if not params.resolved:
+            params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
+        measured = depth is not None  # a flat-ground depth knows nothing of the sky
+        depth, intrinsics, _ = scene
+        metric = depth * params.metric_scale.reshape(-1, 1, 1, 1)
+        reflected = self.reflections(image, params, lights, metric, intrinsics)
+        if measured:
+            image = image * self._background_factor(params, metric)
+        if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
+            composited = fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff)
+            return torch.clamp(composited + reflected, 0.0, 1.0)
+        return fn.composite_gamma(image, light_sum + reflected, params.darken, params.gamma, self.rolloff)
+
+    def _background_factor(self, params, metric_depth) -> torch.Tensor:
+        """(B, 1, H, W): ``background_darken`` on sky and far pixels (invalid depth or beyond
+        ``far_depth``), 1 elsewhere; applied to the day image before Eq. 4."""
+        far = ~(torch.isfinite(metric_depth) & (metric_depth > 0) & (metric_depth <= self.far_depth))
+        factor = params.background_darken.to(metric_depth).reshape(-1, 1, 1, 1)
+        return torch.where(far, factor, torch.ones((), dtype=metric_depth.dtype, device=metric_depth.device))
 
     def reflections(self, image, params, lights, metric_depth, intrinsics) -> torch.Tensor:
-        """Sum of the Phong reflections ``I_R`` of every light, (B, 3, H, W) (paper appendix).
+        """Sum of the reflections of every light, (B, 3, H, W), in the domain the lighting model
+        adds them in (physical: Eq. 4's linear space; paper: the encoded output).
 
         Shaded at ``shading_scale`` of the resolution (nearest-neighbour depth, area-averaged
-        image for the material, intrinsics rescaled), then upsampled bilinearly.
+        image for the material, intrinsics rescaled), then upsampled bilinearly. Samples whose
+        scale could not be recovered (``params.scale_fallback``) get none.
         """
         h, w = image.shape[-2:]
         small = (max(1, round(h * self.shading_scale)), max(1, round(w * self.shading_scale)))
@@ -323,12 +427,21 @@ class BrightnessPeak(RandomTransform):
         points = geometry.backproject(depth_s, k_s)
         normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
         points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
-        diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
+        lit = params.light_mask & ~params.scale_fallback[:, None]
         colour = light_colour(lights)[:, None, :].expand(-1, params.light_mask.shape[1], -1)
-        shaded = shading.phong_reflections(
-            points, normals, diffuse, specular, params.light_position.to(image), colour,
-            params.light_mask, params.scale * self.reflection_gain, self.shininess,
-        )
+        position = params.light_position.to(image)
+        if self.lighting == "paper":
+            diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
+            shaded = shading.phong_reflections(
+                points, normals, diffuse, specular, position, colour, lit,
+                params.scale * self.reflection_gain, self.shininess,
+            )
+        else:
+            rho = shading.albedo(safe_pow(image_s, params.gamma.to(image).reshape(-1, 1, 1, 1)))
+            shaded = shading.physical_reflections(
+                points, normals, rho, position, colour, params.light_intensity.to(image) * lit * self.reflection_gain,
+                self.shininess, self.specular_f0, self.min_light_distance,
+            )
         if small == (h, w):
             return shaded
         valid_full = torch.isfinite(metric_depth) & (metric_depth > 0)
@@ -337,34 +450,82 @@ class BrightnessPeak(RandomTransform):
     def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.
 
-        Without depth (and ``flat_ground=False``) the record is returned unchanged.
+        Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
+        is resolved from its own depth only, so a batch gives its samples' records exactly.
         """
         batched = image if image.ndim == 4 else image[None]
         scene = self._scene(batched, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
             return params
+        flat = depth is None
         depth, intrinsics, height = scene
         params = params.to(depth.device)
+        b = depth.shape[0]
         if height is None:
-            scale = torch.ones(depth.shape[0], dtype=depth.dtype, device=depth.device)
-            fallback = torch.zeros(depth.shape[0], dtype=torch.bool, device=depth.device)
+            scale = torch.ones(b, dtype=depth.dtype, device=depth.device)
+            fallback = torch.zeros(b, dtype=torch.bool, device=depth.device)
         else:
             scale, fallback, _ = geometry.ground_scale(depth, intrinsics, height)
+            if self.on_scale_failure == "raise" and bool(fallback.any()):
+                raise ValueError(
+                    f"depth: no ground plane found in sample(s) {torch.nonzero(fallback).flatten().tolist()} to make "
+                    "the up-to-scale depth metric from camera_height; pass camera_height=None if the depth is "
+                    "in metres, or on_scale_failure='skip'"
+                )
         metric = depth * scale.reshape(-1, 1, 1, 1)
         h, w = depth.shape[-2:]
         # light centres are in continuous pixel coordinates (pixel i spans [i, i + 1)); the
         # geometry puts pixel centres at integers
         pixel_xy = params.light_xy.to(depth) * torch.tensor([w, h], dtype=depth.dtype, device=depth.device) - 0.5
         limit = geometry.light_depth_limit(pixel_xy, metric, self.max_light_depth)
-        z = limit * params.light_depth_fraction.to(depth)
+        z_max = limit - torch.minimum(torch.full_like(limit, self.min_light_distance), limit / 2)
+        u = params.light_depth_fraction.to(depth)
+        lo, hi = self.depth_fraction_range
+        z = (lo + (hi - lo) * u) * z_max  # paper: z_i in (0, limit]
+        if self.placement == "height":
+            plane = self._ground(metric, intrinsics, camera_height if flat else None)
+            at_height = self._height_depth(pixel_xy, u, intrinsics, *plane)
+            z = torch.where(torch.isfinite(at_height), at_height, z)
+        z = torch.where(params.light_mask, torch.minimum(z, z_max), z_max)  # padded slots: any valid depth
         position = geometry.light_positions(pixel_xy, z, intrinsics)
         return dataclasses.replace(params, metric_scale=scale, scale_fallback=fallback, light_position=position)
+
+    def _ground(self, metric_depth, intrinsics, flat_height=None):
+        """Ground plane ``(normal (B, 3), camera height (B,) m, found (B,))`` of metric depth:
+        fitted to it, or the level plane ``flat_height`` metres below the camera."""
+        b = metric_depth.shape[0]
+        if flat_height is not None:
+            normal = torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64, device=metric_depth.device).expand(b, 3)
+            height = torch.as_tensor(flat_height, dtype=torch.float64, device=metric_depth.device).reshape(-1).expand(b)
+            return normal, height, torch.ones(b, dtype=torch.bool, device=metric_depth.device)
+        return geometry.ground_plane(metric_depth, intrinsics)
+
+    def _height_depth(self, pixel_xy, u, intrinsics, normal, camera_height, found) -> torch.Tensor:
+        """Depth (B, N) putting each light at its sampled height above the ground: street lamps
+        on rays above the horizon, headlights below it; NaN where there is no ground or the
+        height cannot be reached on that ray (the caller falls back to the paper's rule).
+
+        On the ray ``P = z d`` (``d = K^-1 [p, 1]``), the height above the plane is
+        ``H_c + z (n . d)``, so height ``h`` is at ``z = (h - H_c) / (n . d)``.
+        """
+        ray = geometry.light_positions(pixel_xy, torch.ones_like(u), intrinsics).to(torch.float64)
+        rise = (ray * normal[:, None, :]).sum(-1)  # n . d: > 0 above the horizon
+        lamp = self.street_lamp_height[0] + (self.street_lamp_height[1] - self.street_lamp_height[0]) * u.double()
+        head = self.headlight_height[0] + (self.headlight_height[1] - self.headlight_height[0]) * u.double()
+        target = torch.where(rise > 0, lamp, head)
+        z = (target - camera_height[:, None]) / rise
+        ok = found[:, None] & (rise.abs() > 1e-6) & torch.isfinite(z) & (z > 0)
+        return torch.where(ok, z, torch.full_like(z, math.nan)).to(u.dtype)
 
     def _scene(self, image, depth, intrinsics, camera_height, flat_ground):
         """Validated ``(depth, intrinsics, camera_height or None)``, or None without depth."""
         b, _, h, w = image.shape
         if depth is None and not flat_ground:
             return None
+        if camera_height is not None:
+            heights = torch.as_tensor(camera_height, dtype=torch.float64)
+            if heights.numel() == 0 or not bool((torch.isfinite(heights) & (heights > 0)).all()):
+                raise ValueError(f"camera_height: expected finite metres > 0 (or None for metric depth), got {camera_height!r}")
         if depth is None:
             if camera_height is None:
                 raise ValueError("camera_height: flat_ground=True needs the camera height in metres, got None")
@@ -382,8 +543,6 @@ class BrightnessPeak(RandomTransform):
             intrinsics = intrinsics.expand(b, 3, 3)
         if intrinsics.shape != (b, 3, 3):
             raise ValueError(f"intrinsics: expected shape {(b, 3, 3)} or (3, 3), got {tuple(intrinsics.shape)}")
-        if camera_height is not None and not float(torch.as_tensor(camera_height).min()) > 0:
-            raise ValueError(f"camera_height: expected metres > 0 (or None for metric depth), got {camera_height}")
         return depth.to(image), intrinsics.to(image), camera_height
 
     def _working_copy(self, index: int, device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -405,6 +564,32 @@ class BrightnessPeak(RandomTransform):
         return state
 
 
+def _choice(value, options: tuple[str, ...], name: str) -> str:
+    if value not in options:
+        raise ValueError(f"{name}: expected one of {options}, got {value!r}")
+    return value
+
+
+def _finite_number(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _non_negative(value, name: str) -> float:
+    value = _finite_number(value, name)
+    if value < 0:
+        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    return value
+
+
+def _positive(value, name: str) -> float:
+    value = _finite_number(value, name)
+    if value <= 0:
+        raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
+    return value
+
+
 def _sample_cct(batch: int, generator) -> torch.Tensor:
     """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
     probs = torch.tensor([p for p, _ in LIGHT_TYPES])
@@ -420,9 +605,11 @@ def light_colour(lights: torch.Tensor) -> torch.Tensor:
 
 
 def default_intrinsics(height: int, width: int, batch: int = 1, device="cpu") -> torch.Tensor:
-    """KITTI-like pinhole matrix for an image of this size: f = width * 721.5 / 1242 px, centred."""
-    f = width * 721.5377 / 1242.0
-    k = torch.tensor([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]], device=device)
+    """KITTI-like pinhole matrix for an image of this size, centred: KITTI's 1242x375 camera
+    (f = 721.5377 px) resized to ``width x height``, so ``fx = width 721.5 / 1242`` and
+    ``fy = height 721.5 / 375`` (768x256: 446 px and 492.6 px)."""
+    fx, fy = width * 721.5377 / 1242.0, height * 721.5377 / 375.0
+    k = torch.tensor([[fx, 0.0, (width - 1) / 2], [0.0, fy, (height - 1) / 2], [0.0, 0.0, 1.0]], device=device)
     return k.expand(batch, 3, 3)
 
 
