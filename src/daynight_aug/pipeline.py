@@ -23,7 +23,16 @@ from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, Imag
 from .transforms.base import batch_size_of
 
 _MASK64 = (1 << 64) - 1
-PRESETS = ("paper", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
+PRESETS = ("paper", "physical", "night", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
+# preset("night"): the frame's exposure relative to the day one after the camera's own gain,
+# as s_d of Eq. 4 (linear factor s_d ** g_f ~ 0.003-0.06): street-lit city nights are 10-50 lx
+# against 1,000-100,000 lx of daylight, and auto-exposure and gain win back much, not all, of it.
+NIGHT_DARKEN = (0.05, 0.25)
+# Sky and far background (no depth, or beyond 60 m) are darker still: no lamp lights them.
+NIGHT_BACKGROUND = (0.2, 0.5)
+# Auto-exposure target, mean linear luminance (encoded ~0.07-0.12): where the lights would
+# make the frame brighter, the camera exposes it down (a lamp in a room), never up.
+NIGHT_EXPOSURE = (0.005, 0.015)
 
 
 def _mix64(x: int) -> int:
@@ -90,13 +99,31 @@ class DayToNight:
 
     @classmethod
     def preset(cls, name: str, seed=None, bank=None) -> DayToNight:
-        """``paper`` (both stages at 0.5), ``bpg_only``, ``ing_only`` (each at probability 1), or a
-        noise composition of the paper's ablations (``P``, ``N``, ``TL``, ``P+N``, ``P+TL``: ING
-        only, probability 1). ``bank`` replaces the procedural light-source bank."""
+        """A named configuration. ``bank`` replaces the procedural light-source bank.
+
+        * ``paper``: every choice of the paper, its lighting model included
+          (``BrightnessPeak(lighting="paper")``), both stages at probability 0.5.
+        * ``physical``: the library's defaults (physical lighting), both stages at 0.5.
+        * ``night``: a relit night (beyond the paper), both stages always: the day light
+          dimmed to a night exposure (:data:`NIGHT_DARKEN`), sky and far background darker
+          still (:data:`NIGHT_BACKGROUND`, with depth), the placed lights as the main
+          illumination through the re-rendering, then sensor noise. Unlike the paper's ING,
+          which restores the input's brightness, the frame stays dark.
+        * ``bpg_only``, ``ing_only``: one stage at probability 1 (physical lighting).
+        * ``P``, ``N``, ``TL``, ``P+N``, ``P+TL``: a noise composition of the paper's ablations,
+          ING only, probability 1.
+        """
         if name not in PRESETS:
             raise ValueError(f"name: expected one of {PRESETS}, got {name!r}")
         if name == "paper":
+            return cls(BrightnessPeak(bank, lighting="paper"), ImagingNoise(), 0.5, 0.5, seed)
+        if name == "physical":
             return cls(BrightnessPeak(bank), ImagingNoise(), 0.5, 0.5, seed)
+        if name == "night":
+            bpg = BrightnessPeak(
+                bank, darken_range=NIGHT_DARKEN, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE
+            )
+            return cls(bpg, ImagingNoise(), 1.0, 1.0, seed)
         if name == "bpg_only":
             return cls(BrightnessPeak(bank), ImagingNoise(), 1.0, 0.0, seed)
         from .flares import ProceduralBank

@@ -131,7 +131,7 @@ def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size,
     return out.index_add_(0, owner, placed)
 
 
-def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False) -> torch.Tensor:
+def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False, exposure=None) -> torch.Tensor:
     """Paper Eq. 4: ``clip(((s_d I) ** g_f + light_sum) ** (1 / g_f), 0, 1)``.
 
     ``image`` sRGB-like (B, 3, H, W); ``light_sum`` the summed light sources already raised to
@@ -140,10 +140,30 @@ def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False) -> t
 
     ``rolloff=True`` replaces the hard clip of the added light by :func:`soft_add`: the excess
     fills the headroom above the darkened image smoothly instead of turning flat white.
+    ``exposure`` (B,), optional, multiplies the whole linear frame (the camera's exposure)
+    before the roll-off or clip.
     """
     base = safe_pow(image * per_sample(darken, image), gamma)
+    if exposure is not None:
+        e = per_sample(exposure, image)
+        base, light_sum = base * e, light_sum * e
     linear = soft_add(base, light_sum) if rolloff else base + light_sum
     return torch.clamp(safe_pow(linear, 1.0 / per_sample(gamma, image)), 0.0, 1.0)
+
+
+def auto_exposure(image, light_sum, darken, gamma, target) -> torch.Tensor:
+    """Exposure (B,) that brings the frame's metered mean down to ``target``, never up.
+
+    The meter reads the mean linear luminance of the composited frame clipped at white
+    (``(s_d I) ** g_f + light_sum``, as a sensor sees it); the exposure is
+    ``min(1, target / mean)``, so a frame already darker than ``target`` keeps its exposure (a
+    camera's gain is limited) and one flooded by its lights is darkened as an auto-exposure
+    does. Each sample is metered on its own (a batch equals its samples bit for bit).
+    """
+    linear = (safe_pow(image * per_sample(darken, image), gamma) + light_sum).clamp(max=1.0)
+    luma = _luma(linear)
+    mean = torch.stack([luma[i].double().mean() for i in range(luma.shape[0])]).to(image.dtype)
+    return torch.clamp(torch.as_tensor(target, dtype=image.dtype, device=image.device) / mean.clamp(min=1e-12), max=1.0)
 
 
 def soft_add(base: torch.Tensor, excess: torch.Tensor) -> torch.Tensor:

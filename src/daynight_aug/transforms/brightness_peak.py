@@ -51,6 +51,8 @@ class BrightnessPeakParams(Params):
         (``lighting="physical"``).
     background_darken : (B,) extra factor on sky and far background (invalid depth or beyond
         ``far_depth``), multiplying ``s_d`` there; 1 leaves them as the rest.
+    exposure_target : (B,) the auto-exposure's target mean linear luminance; 1 (the default)
+        never changes the exposure.
 
     Filled in from the depth by ``resolve`` (0 until then, and when no depth is given; 0 rather
     than NaN keeps the record strict JSON):
@@ -79,6 +81,7 @@ class BrightnessPeakParams(Params):
     light_depth_fraction: torch.Tensor
     light_intensity: torch.Tensor
     background_darken: torch.Tensor
+    exposure_target: torch.Tensor
     metric_scale: torch.Tensor
     scale_fallback: torch.Tensor
     light_position: torch.Tensor
@@ -160,6 +163,10 @@ class BrightnessPeak(RandomTransform):
         classes; headlights 0.5-1.2 m, UN ECE R48 mounts low beams 0.5-1.2 m high).
     max_light_depth : float
         Farthest light in metres (paper: 25 m).
+    min_light_depth : float
+        Height placement: nearest light in metres from the camera (a light source in view is
+        not on the lens; a light beside the camera would light the scene like a flash), unless
+        the surface behind it is nearer.
     light_intensity_range : (float, float)
         Physical lighting: radiant intensity ``J`` of a light in white level x m^2, log-uniform.
     min_light_distance : float
@@ -183,6 +190,10 @@ class BrightnessPeak(RandomTransform):
         beyond ``far_depth`` metres), in (0, 1]. Default (1, 1): none (paper).
     far_depth : float
         Metres beyond which the background counts as far.
+    exposure_target_range : (float, float)
+        Auto-exposure: the target mean linear luminance of the frame, in (0, 1]; a frame that
+        its lights make brighter is exposed down to it, a darker one is left as it is
+        (``functional.flare.auto_exposure``). Default (1, 1): off (paper).
     on_scale_failure : {"skip", "raise"}
         Up-to-scale depth in which no ground plane is found cannot be made metric: skip that
         sample's reflections (recorded as ``scale_fallback``), or raise.
@@ -219,6 +230,7 @@ class BrightnessPeak(RandomTransform):
         street_lamp_height=(4.0, 10.0),
         headlight_height=(0.5, 1.2),
         max_light_depth: float = 25.0,
+        min_light_depth: float = 1.0,
         light_intensity_range=(1.0, 10.0),
         min_light_distance: float = shading.MIN_LIGHT_DISTANCE,
         specular_f0: float = shading.SPECULAR_F0,
@@ -230,6 +242,7 @@ class BrightnessPeak(RandomTransform):
         reflection_gain: float = 1.0,
         background_darken_range=(1.0, 1.0),
         far_depth: float = 60.0,
+        exposure_target_range=(1.0, 1.0),
         on_scale_failure: str = "skip",
         shading_scale: float = 0.5,
     ):
@@ -267,6 +280,7 @@ class BrightnessPeak(RandomTransform):
         self.street_lamp_height = check_range(street_lamp_height, "street_lamp_height")
         self.headlight_height = check_range(headlight_height, "headlight_height")
         self.max_light_depth = _positive(max_light_depth, "max_light_depth")
+        self.min_light_depth = _positive(min_light_depth, "min_light_depth")
         self.light_intensity_range = check_range(light_intensity_range, "light_intensity_range")
         self.min_light_distance = _positive(min_light_distance, "min_light_distance")
         self.specular_f0 = _non_negative(specular_f0, "specular_f0")
@@ -282,6 +296,9 @@ class BrightnessPeak(RandomTransform):
         if self.background_darken_range[1] > 1:
             raise ValueError(f"background_darken_range: expected factors in (0, 1], got {background_darken_range!r}")
         self.far_depth = _positive(far_depth, "far_depth")
+        self.exposure_target_range = check_range(exposure_target_range, "exposure_target_range")
+        if self.exposure_target_range[1] > 1:
+            raise ValueError(f"exposure_target_range: expected mean linear luminances in (0, 1], got {exposure_target_range!r}")
         self.on_scale_failure = _choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
         if not 0 < shading_scale <= 1:
             raise ValueError(f"shading_scale: expected a resolution factor in (0, 1], got {shading_scale}")
@@ -293,10 +310,10 @@ class BrightnessPeak(RandomTransform):
         ``BrightnessPeak(bank=flares.from_description(c.pop("bank")), **c)`` rebuilds it."""
         ranges = (
             "scale", "intensity", "darken", "gamma", "brightness", "contrast", "saturation", "blur",
-            "depth_fraction", "light_intensity", "background_darken",
+            "depth_fraction", "light_intensity", "background_darken", "exposure_target",
         )
         names = (
-            "colour", "cct_probability", "light_resolution", "lighting", "placement", "max_light_depth",
+            "colour", "cct_probability", "light_resolution", "lighting", "placement", "max_light_depth", "min_light_depth",
             "min_light_distance", "specular_f0", "rolloff", "k_d", "k_s", "shininess", "normals",
             "reflection_gain", "far_depth", "on_scale_failure", "shading_scale",
         )
@@ -329,6 +346,7 @@ class BrightnessPeak(RandomTransform):
         placement_draw = 1.0 - uniform((0.0, 1.0), (b, self.max_lights))  # (0, 1]
         light_intensity = log_uniform(self.light_intensity_range, (b, self.max_lights), generator)
         background = uniform(self.background_darken_range)
+        exposure_target = uniform(self.exposure_target_range)
         n = int(count.max())
         return BrightnessPeakParams(
             scale=scale,
@@ -349,6 +367,7 @@ class BrightnessPeak(RandomTransform):
             light_depth_fraction=placement_draw[:, :n].contiguous(),
             light_intensity=light_intensity[:, :n] * (slots[None, :n] < count[:, None]),
             background_darken=background,
+            exposure_target=exposure_target,
             metric_scale=torch.zeros(b),
             scale_fallback=torch.zeros(b, dtype=torch.bool),
             light_position=torch.zeros(b, n, 3),
@@ -388,7 +407,7 @@ class BrightnessPeak(RandomTransform):
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
-            return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff)
+            return self._composite(image, light_sum, params)
         if not params.resolved:
             params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
@@ -398,9 +417,15 @@ class BrightnessPeak(RandomTransform):
         if measured:
             image = image * self._background_factor(params, metric)
         if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
-            composited = fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff)
-            return torch.clamp(composited + reflected, 0.0, 1.0)
-        return fn.composite_gamma(image, light_sum + reflected, params.darken, params.gamma, self.rolloff)
+            return torch.clamp(self._composite(image, light_sum, params) + reflected, 0.0, 1.0)
+        return self._composite(image, light_sum + reflected, params)
+
+    def _composite(self, image, light_sum, params) -> torch.Tensor:
+        """Paper Eq. 4 with the roll-off and, where a sample's target is below 1, auto-exposure."""
+        exposure = None
+        if bool((params.exposure_target < 1).any()):
+            exposure = fn.auto_exposure(image, light_sum, params.darken, params.gamma, params.exposure_target)
+        return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff, exposure)
 
     def _background_factor(self, params, metric_depth) -> torch.Tensor:
         """(B, 1, H, W): ``background_darken`` on sky and far pixels (invalid depth or beyond
@@ -480,12 +505,15 @@ class BrightnessPeak(RandomTransform):
         limit = geometry.light_depth_limit(pixel_xy, metric, self.max_light_depth)
         z_max = limit - torch.minimum(torch.full_like(limit, self.min_light_distance), limit / 2)
         u = params.light_depth_fraction.to(depth)
-        lo, hi = self.depth_fraction_range
-        z = (lo + (hi - lo) * u) * z_max  # paper: z_i in (0, limit]
-        if self.placement == "height":
+        if self.placement == "paper":
+            lo, hi = self.depth_fraction_range
+            z = (lo + (hi - lo) * u) * z_max  # paper: z_i in (0, limit]
+        else:  # at the sampled height; where that is impossible, uniform in [z_min, z_max]
+            z_min = torch.minimum(torch.full_like(z_max, self.min_light_depth), z_max)
             plane = self._ground(metric, intrinsics, camera_height if flat else None)
             at_height = self._height_depth(pixel_xy, u, intrinsics, *plane)
-            z = torch.where(torch.isfinite(at_height), at_height, z)
+            z = torch.where(torch.isfinite(at_height), at_height, z_min + u * (z_max - z_min))
+            z = torch.maximum(z, z_min)
         z = torch.where(params.light_mask, torch.minimum(z, z_max), z_max)  # padded slots: any valid depth
         position = geometry.light_positions(pixel_xy, z, intrinsics)
         return dataclasses.replace(params, metric_scale=scale, scale_fallback=fallback, light_position=position)
