@@ -567,10 +567,10 @@ class BrightnessPeak(RandomTransform):
         if intrinsics is None:
             raise ValueError("intrinsics: re-rendering from depth needs the (B, 3, 3) camera matrix in pixels, got None")
         check_tensor(intrinsics, "intrinsics")
-        if intrinsics.ndim == 2:
+        if intrinsics.shape in ((3, 3), (1, 3, 3)):
             intrinsics = intrinsics.expand(b, 3, 3)
         if intrinsics.shape != (b, 3, 3):
-            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)} or (3, 3), got {tuple(intrinsics.shape)}")
+            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)}, (1, 3, 3) or (3, 3), got {tuple(intrinsics.shape)}")
         return depth.to(image), intrinsics.to(image), camera_height
 
     def _working_copy(self, index: int, device) -> tuple[torch.Tensor, torch.Tensor]:
