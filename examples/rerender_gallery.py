@@ -4,8 +4,9 @@
 
 ``normals.jpg``: the demo photo, its metric depth (Middlebury disparity), exact normals from the
 back-projected point cloud and the paper's formula (shown as ``0.5 - 0.5 N``: a surface facing the
-camera is light blue, the floor, facing up, is green). ``rerender.jpg``: light sources alone and
-with reflections re-rendered from that depth.
+camera is light blue, the floor, facing up, is green). ``rerender.jpg``: per row, the same lights
+(one key) alone, re-rendered with the default physical lighting, with the paper's lighting, and
+the ``night`` preset on the same key.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from daynight_aug import BrightnessPeak
+from daynight_aug import BrightnessPeak, DayToNight
 from daynight_aug.demo import Panel, contact_sheet
 from daynight_aug.flares import ProceduralBank
 from daynight_aug.functional import geometry
@@ -43,15 +44,20 @@ def main() -> None:
         Panel("normals: paper formula, s = f / D", show_normals(paper, valid_p)),
     ]
     print(f"wrote {save_image(args.out_dir / 'normals.jpg', contact_sheet(panels, columns=2, width=400))}")
-    bpg = BrightnessPeak(ProceduralBank(), reflection_gain=0.2)
+    bank = ProceduralBank()
+    physical, paper = BrightnessPeak(bank), BrightnessPeak(bank, lighting="paper")
+    night = DayToNight.preset("night", seed=0, bank=bank)
+    aux = dict(depth=depth, intrinsics=k, camera_height=None)
     panels = []
     for seed in (30, 31, 34):
-        p = bpg.sample_params(1, torch.Generator().manual_seed(seed))
-        p = bpg.resolve(p, photo, depth=depth, intrinsics=k, camera_height=None)
-        panels.append(Panel(f"lights only (seed {seed})", bpg.apply(photo, p)))
+        p = physical.resolve(physical.sample_params(1, torch.Generator().manual_seed(seed)), photo, **aux)
+        q = paper.resolve(paper.sample_params(1, torch.Generator().manual_seed(seed)), photo, **aux)
         z = float(p.light_position[0, 0, 2])
-        panels.append(Panel(f"+ reflections x0.2, light at {z:.1f} m", bpg.apply(photo, p, depth=depth, intrinsics=k, camera_height=None)))
-    print(f"wrote {save_image(args.out_dir / 'rerender.jpg', contact_sheet(panels, columns=2, width=400))}")
+        panels.append(Panel(f"light sources only (seed {seed})", physical.apply(photo, p)))
+        panels.append(Panel(f"physical lighting (first light at {z:.1f} m)", physical.apply(photo, p, **aux)))
+        panels.append(Panel("paper lighting (K_d, Phong, Eq. 6)", paper.apply(photo, q, **aux)))
+        panels.append(Panel(f"preset('night'), key (0, {seed})", night(photo, key=(0, seed), **aux)))
+    print(f"wrote {save_image(args.out_dir / 'rerender.jpg', contact_sheet(panels, columns=4, width=360))}")
 
 
 if __name__ == "__main__":

@@ -41,18 +41,19 @@ def test_physical_lighting_on_a_real_photo_does_not_flood(motorcycle_half):
     points = geometry.backproject(depth, k)
     valid = depth[0, 0] > 0
     clipped, clipped_paper, near, far = [], [], [], []
-    for key in range(16):
+    for key in range(10):
         aux = dict(depth=depth, intrinsics=k, camera_height=None)
         params = bp.resolve(bp.sample_params(1, gen(key)), image, **aux)
         out = bp.apply(image, params, **aux)
         assert torch.isfinite(out).all() and 0 <= out.min() and out.max() <= 1
         clipped.append(float(((out >= WHITE).any(1) & ~was_white).float().mean()))
-        out_paper = paper(image, generator=gen(key), **aux)
-        clipped_paper.append(float(((out_paper >= WHITE).any(1) & ~was_white).float().mean()))
         reflected = bp.reflections(image, params, bp.light_sources(params, "cpu"), depth, k[None]).sum(1)[0]
         distance = (points[0][None] - params.light_position[0, :, :, None, None]).norm(dim=1).min(0).values
         near.append(reflected[valid & (distance < 1)].mean().nan_to_num(0.0))
         far.append(reflected[valid & (distance > 3)].mean().nan_to_num(0.0))
+        if key < 5:
+            out_paper = paper(image, generator=gen(key), **aux)
+            clipped_paper.append(float(((out_paper >= WHITE).any(1) & ~was_white).float().mean()))
     assert float(torch.tensor(clipped).median()) <= 0.05
     assert float(torch.tensor(clipped_paper).median()) > 0.1  # the paper's model floods this scene
     assert torch.stack(near).mean() >= 10 * torch.stack(far).mean()

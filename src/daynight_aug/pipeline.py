@@ -33,6 +33,9 @@ NIGHT_BACKGROUND = (0.2, 0.5)
 # Auto-exposure target, mean linear luminance (encoded ~0.07-0.12): where the lights would
 # make the frame brighter, the camera exposes it down (a lamp in a room), never up.
 NIGHT_EXPOSURE = (0.005, 0.015)
+# Radiant intensity of the placed lights, white level x m^2 of the night exposure: brighter than
+# the default, since they are now the main light (a 2,000 cd street lamp at a 100-200 lx white).
+NIGHT_LIGHTS = (2.0, 20.0)
 
 
 def _mix64(x: int) -> int:
@@ -121,7 +124,8 @@ class DayToNight:
             return cls(BrightnessPeak(bank), ImagingNoise(), 0.5, 0.5, seed)
         if name == "night":
             bpg = BrightnessPeak(
-                bank, darken_range=NIGHT_DARKEN, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE
+                bank, darken_range=NIGHT_DARKEN, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE,
+                light_intensity_range=NIGHT_LIGHTS,
             )
             return cls(bpg, ImagingNoise(), 1.0, 1.0, seed)
         if name == "bpg_only":
