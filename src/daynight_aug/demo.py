@@ -55,31 +55,28 @@ def light_panels(image: torch.Tensor, seed: int, bank) -> list[Panel]:
 
 
 def rerender_panels(image: torch.Tensor, depth, intrinsics, seed: int, bank) -> list[Panel]:
-    """BrightnessPeak with reflections re-rendered from metric depth, beside light sources only.
-
-    The demo photo is a room (surfaces 2-5 m away), so the reflections use ``reflection_gain=0.2``
-    (see ``BrightnessPeak``); the paper's gain of 1 suits street scenes.
-    """
-    bpg = BrightnessPeak(bank, reflection_gain=0.2)
+    """The same lights re-rendered from metric depth with the physical and the paper's lighting."""
+    aux = {"depth": depth, "intrinsics": intrinsics, "camera_height": None}
     panels = []
     for i in range(2):
-        params = bpg.sample_params(1, torch.Generator().manual_seed(seed + 30 + i))
-        params = bpg.resolve(params, image, depth=depth, intrinsics=intrinsics, camera_height=None)
-        lit = bpg.apply(image, params, depth=depth, intrinsics=intrinsics, camera_height=None)
-        z = float(params.light_position[0, 0, 2])
-        panels.append(Panel(f"BPG + reflections x0.2 ({int(params.light_count[0])} light(s), first at {z:.1f} m)", lit))
-        panels.append(Panel("same lights, no reflections", bpg.apply(image, params)))
+        generator_seed = seed + 30 + i
+        for lighting in ("physical", "paper"):
+            bpg = BrightnessPeak(bank, lighting=lighting)
+            params = bpg.resolve(bpg.sample_params(1, torch.Generator().manual_seed(generator_seed)), image, **aux)
+            z = float(params.light_position[0, 0, 2])
+            label = f"BPG + reflections, {lighting} lighting ({int(params.light_count[0])} light(s), first at {z:.1f} m)"
+            panels.append(Panel(label, bpg.apply(image, params, **aux)))
     return panels
 
 
 def pipeline_panels(image: torch.Tensor, seed: int, bank, depth=None, intrinsics=None) -> list[Panel]:
-    """DayToNight presets on the photo: the full paper pipeline, BPG only and ING only."""
+    """DayToNight on the photo: both stages (physical and paper lighting) and the night preset."""
     aux = {} if depth is None else {"depth": depth, "intrinsics": intrinsics, "camera_height": None}
     panels = []
     for name, pipeline in [
-        ("DayToNight both stages", DayToNight(BrightnessPeak(bank, reflection_gain=0.2), ImagingNoise(), 1.0, 1.0, seed)),
-        ("DayToNight bpg_only", DayToNight(BrightnessPeak(bank, reflection_gain=0.2), ImagingNoise(), 1.0, 0.0, seed)),
-        ("DayToNight ing_only", DayToNight(BrightnessPeak(bank), ImagingNoise(), 0.0, 1.0, seed)),
+        ("DayToNight both stages", DayToNight(BrightnessPeak(bank), ImagingNoise(), 1.0, 1.0, seed)),
+        ("both stages, paper lighting", DayToNight(BrightnessPeak(bank, lighting="paper"), ImagingNoise(), 1.0, 1.0, seed)),
+        ("DayToNight.preset('night')", DayToNight.preset("night", seed=seed, bank=bank)),
     ]:
         panels.append(Panel(f"{name}, key (0, 0)", pipeline(image, key=(0, 0), **aux)))
     return panels
