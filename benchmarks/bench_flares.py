@@ -35,7 +35,8 @@ def fixed_count(transform: BrightnessPeak, count: int, generator: torch.Generato
         forced = {
             "light_xy": torch.rand(1, count, 2, generator=generator),
             "light_mask": torch.ones(1, count, dtype=torch.bool),
-            "light_depth_fraction": torch.rand(1, count, generator=generator) * 0.5 + 0.5,
+            "light_depth_fraction": 1 - torch.rand(1, count, generator=generator),
+            "light_intensity": torch.full((1, count), 3.0),
             "light_position": torch.zeros(1, count, 3),
         }
         p = dataclasses.replace(p, **forced)

@@ -81,7 +81,7 @@ def test_albumentations_depth_through_additional_targets_reaches_bpg(A, adapters
     # (a transform takes its random state from the Compose built last: build each before use)
     plain = A.Compose([transform], seed=3)(image=image)["image"]
     lit = A.Compose([transform], additional_targets={"depth": "mask"}, seed=3)(image=image, depth=depth)["image"]
-    assert (lit >= plain - 1e-6).all() and (lit - plain).max() > 0.01  # reflections only add light
+    assert (lit >= plain - 1e-6).all() and (lit - plain).max() > 1e-3  # reflections only add light
     # intrinsics from the data dict give the same result as the constructor's
     by_key = adapters.DayToNight(make_pipeline(ing_probability=0.0), camera_height=None)
     keyed = A.Compose([by_key], additional_targets={"depth": "mask"}, seed=3)(image=image, depth=depth, intrinsics=k)["image"]

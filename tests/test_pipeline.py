@@ -131,8 +131,12 @@ def test_presets(tmp_path, monkeypatch):
         assert d.ing.noise == noise and d.bpg_probability == 0.0 and d.ing_probability == 1.0
         d(images(2))
     assert not list(tmp_path.rglob("*.npz"))
+    assert DayToNight.preset("paper", bank=blob_bank()).bpg.lighting == "paper"
+    assert DayToNight.preset("physical", bank=blob_bank()).bpg.lighting == "physical"
+    night = DayToNight.preset("night", bank=blob_bank())
+    assert (night.bpg_probability, night.ing_probability) == (1.0, 1.0) and night.bpg.darken_range[1] <= 0.25
     with pytest.raises(ValueError, match="name: expected one of"):
-        DayToNight.preset("night")
+        DayToNight.preset("dusk")
 
 
 def test_ramp_probability_schedule():
