@@ -240,6 +240,14 @@ def check_parameter(value, name: str, interval: Interval) -> None:
     check_values({name: (values, interval)})
 
 
+def check_number(value, name: str, interval: Interval) -> float:
+    """A scalar parameter (a real number, not a bool or a sequence) inside ``interval``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+    check_values({name: (torch.tensor(float(value), dtype=torch.float64), interval)})
+    return float(value)
+
+
 def as_batch_param(value, batch: int, name: str, device, dtype=torch.float32) -> torch.Tensor:
     """Turn a scalar or a ``(B,)`` sequence/tensor into a ``(B,)`` tensor on ``device``."""
     t = torch.as_tensor(value, dtype=dtype, device=device)
