@@ -304,10 +304,86 @@ def test_procedural_bank_regenerates_corrupt_file(tmp_path, damage):
 def test_procedural_bank_wrong_content_regenerated(tmp_path):
     bank = ProceduralBank(count=1, cache_dir=tmp_path, progress=False, **TINY)
     good = bank[0]
-    np.savez_compressed(bank.path(0), image=np.zeros((3, 8, 8), np.float16))  # wrong shape
+    item = np.array(bank._item_id(0))
+    np.savez_compressed(bank.path(0), image=np.zeros((3, 8, 8), np.float16), item=item)  # wrong shape
     fresh = ProceduralBank(count=1, cache_dir=tmp_path, progress=False, **TINY)
     with pytest.warns(RuntimeWarning, match="expected float16"):
         assert torch.equal(fresh[0], good)
+
+
+def test_procedural_bank_file_of_another_item_is_regenerated(tmp_path):
+    """A file holding a different item (another index, another bank, or written before items
+    recorded themselves) is never taken for the one its name says."""
+    bank = ProceduralBank(count=2, cache_dir=tmp_path, progress=False, **TINY)
+    other = ProceduralBank(count=2, seed=5, cache_dir=tmp_path, progress=False, **TINY)
+    good = [bank[0], bank[1]]
+    bank.path(0).write_bytes(bank.path(1).read_bytes())  # item 1 under item 0's name
+    bank.path(1).write_bytes(other.path(1).read_bytes())  # the same index of another bank
+    fresh = ProceduralBank(count=2, cache_dir=tmp_path, progress=False, **TINY)
+    for i in range(2):
+        with pytest.warns(RuntimeWarning, match=rf"light source {i} .*it records item .*expected .*\"index\":{i}"):
+            assert torch.equal(fresh[i], good[i])
+    with np.load(bank.path(0)) as data:
+        assert json.loads(str(data["item"])) == {
+            "format_version": procedural_module.FORMAT_VERSION, "count": 2, "size": 64, "seed": 0,
+            "render_kwargs": {"wavelengths": 5}, "index": 0,
+        }
+    np.savez_compressed(bank.path(0), image=good[0].numpy().astype(np.float16))  # no item recorded
+    with pytest.warns(RuntimeWarning, match="it records no item"):
+        assert torch.equal(ProceduralBank(count=2, cache_dir=tmp_path, progress=False, **TINY)[0], good[0])
+
+
+def read_only(monkeypatch):
+    """Make the procedural cache unwritable as a read-only folder would: creating a folder or a
+    file raises PermissionError. (chmod alone does not stop root, who runs these tests in CI.)"""
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied (read-only cache, simulated)")
+
+    def mkdir(path, *args, **kwargs):  # Path.mkdir(parents=True, exist_ok=True) as in a read-only folder
+        if not path.is_dir():
+            refuse()
+
+    monkeypatch.setattr(procedural_module.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(procedural_module.Path, "mkdir", mkdir)
+
+
+@pytest.mark.parametrize("damage", ["corrupt", "missing"])
+def test_procedural_bank_read_only_cache_falls_back_to_memory(tmp_path, monkeypatch, damage):
+    bank = ProceduralBank(count=3, cache_dir=tmp_path, progress=False, **TINY)
+    good = [bank[i] for i in range(3)]
+    if damage == "corrupt":
+        bank.path(1).write_bytes(b"garbage")
+    else:
+        bank.path(1).unlink()
+    before = {name: (bank.folder / name).read_bytes() for name in cache_files(bank.folder)}
+    read_only(monkeypatch)
+    os.chmod(bank.folder, 0o555)  # read-only for real where the tests do not run as root
+    try:
+        with pytest.warns(RuntimeWarning) as caught:
+            fresh = ProceduralBank(count=3, cache_dir=tmp_path, progress=False, **TINY)
+            items = [fresh[i] for i in range(3)]
+    finally:
+        os.chmod(bank.folder, 0o755)
+    messages = [str(w.message) for w in caught]
+    assert len(messages) == (2 if damage == "corrupt" else 1)
+    assert damage == "missing" or "light source 1" in messages[0] and "unreadable" in messages[0]
+    assert "cannot write the light-source cache" in messages[-1] and "PermissionError" in messages[-1]
+    assert "rendered into memory only" in messages[-1]
+    assert all(torch.equal(a, b) for a, b in zip(items, good))
+    assert {name: (bank.folder / name).read_bytes() for name in cache_files(bank.folder)} == before
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # one warning per bank: item 1 now comes from memory
+        assert torch.equal(fresh[1], good[1])
+
+
+def test_procedural_bank_unwritable_new_cache_folder_renders_into_memory(tmp_path, monkeypatch):
+    read_only(monkeypatch)
+    with pytest.warns(RuntimeWarning, match="cannot write the light-source cache") as caught:
+        bank = ProceduralBank(count=2, cache_dir=tmp_path / "ro", progress=False, lazy=True, **TINY)
+        item = bank[1]
+    assert len(caught) == 1 and not (tmp_path / "ro").exists()
+    assert torch.equal(item, reference(0, 1, wavelengths=5))
 
 
 def test_procedural_bank_failed_write_leaves_nothing(tmp_path, monkeypatch):
@@ -459,3 +535,14 @@ def test_lazy_procedural_bank_renders_on_first_use(tmp_path):
         warnings.simplefilter("error")  # no "unreadable" warning for a not-yet-rendered item
         assert torch.equal(bank[2], eager[2])
     assert bank.path(2).exists() and not bank.path(0).exists()
+
+
+def test_lazy_procedural_bank_is_rebuilt_lazy(tmp_path, monkeypatch):
+    """A lazy bank's description keeps it lazy: a worker or a replay rebuilding it from the
+    description (as ``daynight-aug render --preset ing_only`` does) renders nothing up front."""
+    lazy = ProceduralBank(count=3, cache_dir=tmp_path, progress=False, lazy=True, **TINY)
+    assert lazy.describe()["lazy"] is True
+    assert "lazy" not in ProceduralBank(count=1, cache_dir=tmp_path, progress=False, **TINY).describe()
+    monkeypatch.setattr(procedural_module, "render_light_source", refuse_to_render)
+    rebuilt = from_description(json.loads(json.dumps(lazy.describe())))
+    assert rebuilt.lazy and rebuilt.describe() == lazy.describe() and not rebuilt.path(0).exists()

@@ -6,8 +6,10 @@ One folder per bank key under the cache directory, named
 ``v{format}-n{count}-s{size}-seed{seed}-{hash}`` where ``hash`` is the first 16 hex digits of the
 SHA-256 of the canonical JSON of ``(format version, count, size, seed, render_kwargs)``. It holds
 ``meta.json`` (those parameters, for people browsing the cache) and one file per light source,
-``00007.npz``: a zip (deflate) holding one array ``image``, ``float16``, shape
-``(3, size, size)``, linear light. float16 keeps 3 significant digits over the range that matters
+``00007.npz``: a zip (deflate) holding an array ``image``, ``float16``, shape
+``(3, size, size)``, linear light, and ``item``, a 0-d string: the canonical JSON of the bank's
+parameters plus ``"index"``. Loading checks ``item``, so a file copied, renamed or moved into the
+wrong folder or position is never taken for another item. float16 keeps 3 significant digits over the range that matters
 (down to ~6e-5 as normals, ~6e-8 as subnormals), far finer than the 8-bit re-encoding it ends in,
 and the mostly black frames compress 2-5x: 0.3-0.8 MB per item at ``size=512``, 0.45 MB on
 average with the default render options (1.5 MB as raw float16, 3 MB as float32), ~15 MB for the
@@ -16,8 +18,14 @@ default 32 items; loading and checking one takes ~12 ms (once: items stay in mem
 Every file is written to a temporary file in the same folder and moved into place with
 ``os.replace``, so readers see either no file or a whole one, whatever the number of processes
 writing the same bank at once (each writes identical content) or a process killed mid-write.
-A file that cannot be read back (or has the wrong shape, dtype or values) is regenerated, with a
-warning. Temporary files older than an hour (left by killed processes) are removed.
+A file that cannot be read back (or has the wrong shape, dtype, values or ``item``) is
+regenerated, with a warning. Temporary files older than an hour (left by killed processes) are
+removed.
+
+A cache that cannot be written (read-only folder or file system, no space left: any ``OSError``
+while creating the folder or writing a file) is not an error: the items it lacks or holds
+corrupt are rendered into memory only, with one ``RuntimeWarning`` per bank, and rendered again
+by each new process (a DataLoader worker does not inherit the parent's memory copy).
 """
 
 from __future__ import annotations
@@ -42,7 +50,7 @@ __all__ = ["FORMAT_VERSION", "ProceduralBank", "default_cache_dir"]
 #: Version of the cache layout *and* of the rendered content. Bump it whenever the files' format
 #: or :func:`~daynight_aug.optics.render_light_source`'s output for a seed changes, so that stale
 #: caches are not reused.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: each file records the item it holds (``item``)
 
 #: Environment variable naming the library's cache directory (banks go in its ``light_sources``).
 CACHE_ENV = "DAYNIGHT_AUG_CACHE"
@@ -184,10 +192,14 @@ class ProceduralBank(LightSourceBank):
             f"v{FORMAT_VERSION}-n{self.count}-s{self.size}-seed{self.seed}-{self.key}"
         )
         self._memory: dict[int, torch.Tensor] = {}
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._remove_stale_temp_files()
-        self._write_meta()
+        self._writable = True
         self.lazy = bool(lazy)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._write_meta()
+        except OSError as error:
+            self._memory_only(error)
+        self._remove_stale_temp_files()
         if not self.lazy:
             self._generate_missing(progress)
 
@@ -207,13 +219,16 @@ class ProceduralBank(LightSourceBank):
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def describe(self) -> dict:
-        """``{"type": "procedural", "count", "size", "seed", "cache_dir", **render_kwargs}``."""
+        """``{"type": "procedural", "count", "size", "seed", "cache_dir", **render_kwargs}``, plus
+        ``"lazy": True`` for a lazy bank (so that a rebuilt one renders nothing up front either)."""
+        lazy = {"lazy": True} if self.lazy else {}
         return {
             "type": "procedural",
             "count": self.count,
             "size": self.size,
             "seed": self.seed,
             "cache_dir": self._cache_dir_arg,
+            **lazy,
             **self.render_kwargs,
         }
 
@@ -248,6 +263,22 @@ class ProceduralBank(LightSourceBank):
         text = json.dumps(meta, indent=2, sort_keys=True) + "\n"
         _write_atomic(meta_path, lambda f: f.write(text.encode()))
 
+    def _item_id(self, index: int) -> str:
+        """What file ``index`` must record as its ``item``: the bank key data and the index."""
+        return json.dumps(dict(self._key_data(), index=index), sort_keys=True, separators=(",", ":"))
+
+    def _memory_only(self, error: OSError) -> None:
+        """Keep rendered items in memory from now on (the cache cannot be written), warning once."""
+        if self._writable:
+            warnings.warn(
+                f"ProceduralBank: cannot write the light-source cache {str(self.folder)!r} "
+                f"({type(error).__name__}: {error}); light sources it lacks are rendered into memory "
+                "only (again in every process). Set DAYNIGHT_AUG_CACHE or cache_dir to a writable folder",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        self._writable = False
+
     def _remove_stale_temp_files(self) -> None:
         now = time.time()
         for tmp in self.folder.glob(".*.tmp"):
@@ -271,9 +302,15 @@ class ProceduralBank(LightSourceBank):
         return image.astype(np.float16)
 
     def _store(self, index: int) -> torch.Tensor:
-        """Render item ``index``, write it atomically, keep it in memory and return it."""
+        """Render item ``index``, write it atomically (if the cache can be written), keep it in
+        memory and return it."""
         image = self._render(index)
-        _write_atomic(self.path(index), lambda f: np.savez_compressed(f, image=image))
+        if self._writable:
+            item = np.array(self._item_id(index))
+            try:
+                _write_atomic(self.path(index), lambda f: np.savez_compressed(f, image=image, item=item))
+            except OSError as error:
+                self._memory_only(error)
         tensor = torch.from_numpy(image)
         self._memory[index] = tensor
         return tensor
@@ -307,7 +344,11 @@ class ProceduralBank(LightSourceBank):
         try:
             # Open the file ourselves: np.load leaks its handle when the zip is truncated.
             with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
-                image = data["image"]
+                image, item = data["image"], str(data["item"]) if "item" in data else None
+            expected_item = self._item_id(index)
+            if item != expected_item:
+                held = "no item" if item is None else f"item {item}"
+                raise ValueError(f"it records {held}, expected {expected_item}")
             expected = (3, self.size, self.size)
             if image.dtype != np.float16 or image.shape != expected:
                 raise ValueError(
