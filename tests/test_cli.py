@@ -1,5 +1,6 @@
 """The console script and image I/O."""
 
+import re
 import subprocess
 import sys
 
@@ -46,6 +47,41 @@ def test_demo_reports_an_unreadable_image(tmp_path, capsys):
     bad.write_bytes(b"not an image")
     assert main(["demo", str(bad), "--out", str(tmp_path / "x.png"), *SMALL_BANK]) == 2
     assert "cannot read an image" in capsys.readouterr().err
+
+
+def test_demo_reports_a_missing_image_as_not_found(tmp_path, capsys):
+    assert main(["demo", str(tmp_path / "missing.png"), "--out", str(tmp_path / "x.png"), *SMALL_BANK]) == 2
+    err = capsys.readouterr().err
+    assert "image file not found" in err and "missing.png" in err and "cannot read" not in err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["demo", "--out", "x.txt"], r"argument --out: cannot write images as '\.txt'; use \.png, \.jpg"),
+        (["demo", "--out", "x.png", "--seed", str(2**70)], r"argument --seed: expected an integer in \[0, 2\*\*64\) .64 bits., got 1180591620717411303424"),
+        (["demo", "--seed", "-1"], r"argument --seed: expected an integer in \[0, 2\*\*64\)"),
+        (["render", "in", "out", "--seed", str(2**64)], r"argument --seed: expected an integer in \[0, 2\*\*64\)"),
+        (["render", "in", "out", "--seed", "1.5"], r"argument --seed: expected an integer, got '1\.5'"),
+    ],
+)
+def test_bad_arguments_are_usage_errors_before_any_work(tmp_path, monkeypatch, capsys, argv, message):
+    """Caught by argparse (exit status 2, no traceback), before a bank is rendered or a file read."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and "Traceback" not in err
+    assert not list(tmp_path.iterdir())  # nothing written, not even the cache
+
+
+def test_the_largest_seed_runs_the_demo_and_render(tmp_path):
+    top = str(2**64 - 1)
+    save_image(tmp_path / "day" / "x.png", (np.random.default_rng(0).random((24, 32, 3)) * 255).astype(np.uint8))
+    assert main(["demo", str(tmp_path / "day" / "x.png"), "--out", str(tmp_path / "sheet.jpg"), "--seed", top, *SMALL_BANK]) == 0
+    argv = ["render", str(tmp_path / "day"), str(tmp_path / "night"), "--seed", top, "--preset", "ing_only", "--no-progress"]
+    assert main(argv) == 0 and (tmp_path / "night" / "x.png").is_file()
 
 
 def test_demo_reports_a_missing_flare7k_root(tmp_path, capsys):

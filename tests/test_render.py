@@ -177,11 +177,15 @@ def test_cli_depth_options_and_failures(tmp_path, capsys):
     argv = [*base, "--depth-dir", str(tmp_path / "depth"), "--intrinsics", str(tmp_path / "k.json"), "--metric-depth"]
     assert main(argv) == 0
     captured = capsys.readouterr()
-    assert "rendered 1, skipped 0 (already done), failed 1 of 2" in captured.out
-    assert "w.png" in captured.err and "no w.npy or .png" in captured.err
+    # an image without a depth map is rendered without reflections, with a warning, not failed
+    assert "rendered 2 (1 without a depth map: no reflections), skipped 0 (already done), failed 0 of 2" in captured.out
+    assert "warning: no depth map w.npy or .png" in captured.err and "rendered w.png without reflections" in captured.err
     header = json.loads((tmp_path / "out" / PIPELINE_FILE).read_text())
     assert header["metric_depth"] is True and header["camera_height"] is None
-    assert read_params(tmp_path / "out")["x.png"]["params"]["bpg"]["metric_scale"] == [1.0]
+    recorded = read_params(tmp_path / "out")
+    assert recorded["x.png"]["params"]["bpg"]["metric_scale"] == [1.0] and recorded["x.png"]["depth"] == "x.npy"
+    assert recorded["w.png"]["depth"] is None
+    assert np.array_equal(rerender(tmp_path / "out", "w.png"), read_rgb(tmp_path / "out" / "w.png"))
     # nothing renderable: exit 2
     bad = tmp_path / "bad"
     bad.mkdir()

@@ -8,6 +8,30 @@ from pathlib import Path
 
 from . import __version__
 
+SEED_LIMIT = 2**64  # seeds are 64-bit: [0, 2**64)
+
+
+def _seed(text: str) -> int:
+    """argparse type: an integer seed in [0, 2**64)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**64) (64 bits), got {value}")
+    return value
+
+
+def _image_out(text: str) -> Path:
+    """argparse type: a path whose suffix names a format an 8-bit RGB image can be written in."""
+    from .io import check_writable
+
+    try:
+        check_writable(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("path: ")) from None
+    return Path(text)
+
 
 def _demo(args) -> int:
     from .demo import build_panels, contact_sheet
@@ -54,14 +78,18 @@ def _render(args) -> int:
 
 
 RENDER_EPILOG = """\
-outputs: OUTPUT_DIR/<relative path of each input> (same name and extension), plus
+outputs: OUTPUT_DIR/<relative path of each input> (same name, extension and format: 8/16-bit,
+  float TIFF, grey and alpha are kept; palette PNGs come out truecolour), plus
   pipeline.json  the pipeline (DayToNight.to_dict()), seed and depth settings of the run
   params.jsonl   one line per rendered image: {"path", "key": [0, index], "params", "depth",
                  "size", "source_sha256"}; daynight_aug.render.rerender(OUTPUT_DIR, path)
                  re-renders any output exactly from them
 The key index is the image's position in the sorted list of relative paths, so results do not
 depend on --workers. Re-running resumes: images whose output and params line exist are skipped.
-Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm).
+Nothing is written outside OUTPUT_DIR: symbolic links inside it are never followed or replaced
+(such an image fails), and one render at a time may write into it.
+Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm);
+an image without one is rendered without reflections, with a warning.
 Exit status: 0 (bad images are reported and skipped), 2 if nothing could be rendered or on a
 usage error."""
 
@@ -71,9 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"daynight-aug {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="write a contact sheet of night renderings of one photo")
-    demo.add_argument("image", nargs="?", help="an 8-bit image file (default: a real photo shipped by scikit-image)")
-    demo.add_argument("--out", type=Path, default=Path("daynight_demo.png"), help="output PNG (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    demo.add_argument("image", nargs="?", help="an image file (default: a real photo shipped by scikit-image)")
+    demo.add_argument("--out", type=_image_out, default=Path("daynight_demo.png"), help="output image, .png, .jpg, .bmp or .tif (default: %(default)s)")
+    demo.add_argument("--seed", type=_seed, default=0, help="random seed, 0 <= seed < 2**64 (default: %(default)s)")
     demo.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")
     demo.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
     demo.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")
@@ -93,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     scale = render.add_mutually_exclusive_group()
     scale.add_argument("--camera-height", type=float, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
     scale.add_argument("--metric-depth", action="store_true", help="the depth maps are already in metres")
-    render.add_argument("--seed", type=int, default=0, help="pipeline seed (default: %(default)s)")
+    render.add_argument("--seed", type=_seed, default=0, help="pipeline seed, 0 <= seed < 2**64 (default: %(default)s)")
     render.add_argument("--workers", type=int, default=1, help="processes; 0: one per CPU (default: %(default)s)")
     render.add_argument("--preset", choices=PRESETS, default="paper", help="DayToNight preset (default: %(default)s)")
     render.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")

@@ -19,6 +19,11 @@ class Panel:
     image: torch.Tensor  # (3, H, W) sRGB in [0, 1]
 
 
+def _generator(seed: int, offset: int) -> torch.Generator:
+    """The generator of one panel: seed ``seed + offset``, wrapped to 64 bits (seeds < 2**64)."""
+    return torch.Generator().manual_seed((seed + offset) % 2**64)
+
+
 # (camera, system gain K in DN/e-, light ratio s_n): from clean-ish to the paper's harshest corner
 NOISE_SETTINGS = [
     ("SonyA7S2", 0.1, 100.0),
@@ -34,7 +39,7 @@ def noise_panels(image: torch.Tensor, seed: int) -> list[Panel]:
     panels = []
     for i, (camera, gain, ratio) in enumerate(NOISE_SETTINGS):
         ing = ImagingNoise(gain_range=(gain, gain), ratio_range=(ratio, ratio), cameras=[camera])
-        out = ing(image, generator=torch.Generator().manual_seed(seed + i))
+        out = ing(image, generator=_generator(seed, i))
         panels.append(Panel(f"ING {camera} K={gain:g} s_n={ratio:g}", out))
     return panels
 
@@ -44,11 +49,11 @@ def light_panels(image: torch.Tensor, seed: int, bank) -> list[Panel]:
     ing = ImagingNoise()
     panels = []
     for i, bpg in enumerate([BrightnessPeak(bank), BrightnessPeak(bank, colour="cct")]):
-        lit, p = bpg(image, generator=torch.Generator().manual_seed(seed + 10 + i), return_params=True)
+        lit, p = bpg(image, generator=_generator(seed, 10 + i), return_params=True)
         n, s_f, s_d = int(p.light_count[0]), float(p.scale[0]), float(p.darken[0])
         tint = f" {float(p.cct[0]):.0f}K" if bool(p.tinted[0]) else ""
         panels.append(Panel(f"BPG {n} light(s){tint} s_F={s_f:.2f} s_d={s_d:.2f}", lit))
-        noisy, q = ing(lit, generator=torch.Generator().manual_seed(seed + 20 + i), return_params=True)
+        noisy, q = ing(lit, generator=_generator(seed, 20 + i), return_params=True)
         camera = ing.cameras[int(q.camera_index[0])]
         panels.append(Panel(f"BPG + ING {camera} K={float(q.gain[0]):.2f}", noisy))
     return panels
@@ -63,7 +68,7 @@ def rerender_panels(image: torch.Tensor, depth, intrinsics, seed: int, bank) -> 
     bpg = BrightnessPeak(bank, reflection_gain=0.2)
     panels = []
     for i in range(2):
-        params = bpg.sample_params(1, torch.Generator().manual_seed(seed + 30 + i))
+        params = bpg.sample_params(1, _generator(seed, 30 + i))
         params = bpg.resolve(params, image, depth=depth, intrinsics=intrinsics, camera_height=None)
         lit = bpg.apply(image, params, depth=depth, intrinsics=intrinsics, camera_height=None)
         z = float(params.light_position[0, 0, 2])

@@ -1,7 +1,13 @@
-"""Image I/O at the boundary: files and numpy HWC uint8 <-> torch (3, H, W) float32 sRGB."""
+"""Image I/O at the boundary: files and numpy arrays <-> torch ``(3, H, W)`` float32 sRGB.
+
+:func:`read_image` decodes a file as it is stored (8- or 16-bit integers or 32-bit float,
+grey, RGB or RGBA) and :meth:`StoredImage.pixels_like` turns a rendered ``(3, H, W)`` image back
+into that layout, so ``daynight-aug render`` writes every output in its input's format.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 from pathlib import Path
@@ -9,6 +15,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+
+#: Sample types an image may be read and written as, with the value of full scale (white).
+FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.float32): 1.0}
+# Suffixes whose writer keeps more than 8 bits (OpenCV silently falls back to 8 bits elsewhere),
+# and those that keep an alpha channel (OpenCV's JPEG writer silently drops it).
+_WRITES = {np.dtype(np.uint16): (".png", ".tif", ".tiff"), np.dtype(np.float32): (".tif", ".tiff")}
+_WRITES_ALPHA = (".png", ".tif", ".tiff", ".bmp", ".webp")
+# ITU-R BT.601 luma weights, the ones OpenCV's RGB2GRAY uses
+_LUMA = (0.299, 0.587, 0.114)
 
 
 def to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -19,37 +34,151 @@ def to_tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))
 
 
+def quantise(image: torch.Tensor, dtype=np.uint8) -> np.ndarray:
+    """``(C, H, W)`` (or ``(H, W)``) values in [0, 1] -> channels-last array of ``dtype``.
+
+    Integer types are rounded from ``value * full scale`` (255 or 65535); float32 is clamped to
+    [0, 1] only.
+    """
+    dtype = np.dtype(dtype)
+    scaled = image.detach().float().clamp(0, 1)
+    if dtype != np.float32:
+        scaled = scaled.mul(FULL_SCALE[dtype]).round()
+    array = scaled.cpu().numpy().astype(dtype)
+    return array if array.ndim == 2 else array.transpose(1, 2, 0)
+
+
 def to_uint8(image: torch.Tensor) -> np.ndarray:
     """``(3, H, W)`` sRGB in [0, 1] -> HWC uint8 RGB array (rounded)."""
-    array = image.detach().float().clamp(0, 1).mul(255).round().to(torch.uint8).cpu().numpy()
-    return array.transpose(1, 2, 0)
+    return quantise(image, np.uint8)
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredImage:
+    """An image file decoded for rendering, and what writing a result back in its format needs.
+
+    Attributes
+    ----------
+    rgb : torch.Tensor
+        ``(3, H, W)`` float32 sRGB in [0, 1]: samples divided by full scale (255 or 65535; float
+        files as stored); a grey file's channel repeated three times.
+    dtype : numpy.dtype
+        The file's sample type: uint8, uint16 or float32.
+    grey : bool
+        The file holds one colour channel.
+    alpha : numpy.ndarray or None
+        ``(H, W)`` alpha channel in the file's sample type, passed through unchanged.
+    """
+
+    rgb: torch.Tensor
+    dtype: np.dtype
+    grey: bool
+    alpha: np.ndarray | None
+
+    def pixels_like(self, image: torch.Tensor) -> np.ndarray:
+        """A rendered ``(3, H, W)`` sRGB image in [0, 1] -> an array in this file's layout.
+
+        ``(H, W)`` for grey files (BT.601 luma of ``image``: 0.299 R + 0.587 G + 0.114 B),
+        ``(H, W, 3)`` RGB, or ``(H, W, 4)`` RGBA with this file's alpha; this file's dtype.
+        """
+        if self.grey:
+            weights = torch.tensor(_LUMA, dtype=torch.float32, device=image.device)
+            image = (image.float() * weights[:, None, None]).sum(0)
+        pixels = quantise(image, self.dtype)
+        if self.alpha is not None:
+            pixels = np.dstack([pixels, self.alpha])
+        return pixels
+
+
+def read_image(path) -> StoredImage:
+    """Decode an image file (PNG, JPEG, BMP, TIFF, ...) keeping its bit depth, grey and alpha.
+
+    EXIF orientation is applied, except to images with alpha (OpenCV reads those as stored).
+    Raises ``FileNotFoundError`` for a missing file and ``ValueError`` for a folder, an undecodable
+    file or an unsupported layout (sample types other than uint8, uint16, float32).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"path: expected an image file, got the folder {str(path)!r}")
+    try:
+        data = np.fromfile(path, np.uint8)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"path: image file not found: {str(path)!r}") from None
+    stored = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if stored is None:
+        raise ValueError(f"path: cannot read an image from {str(path)!r}")
+    alpha = None
+    if stored.ndim == 3 and stored.shape[2] == 4:
+        colour, alpha = stored[..., :3], stored[..., 3]
+    else:  # decoded again: IMREAD_UNCHANGED ignores EXIF orientation, these flags apply it
+        colour = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    if colour.dtype not in FULL_SCALE or not (colour.ndim == 2 or colour.shape[2] == 3):
+        channels = 1 if colour.ndim == 2 else colour.shape[2]
+        raise ValueError(
+            f"path: expected grey, RGB or RGBA samples of uint8, uint16 or float32 in {str(path)!r}, "
+            f"got {channels} channel(s) of {colour.dtype}"
+        )
+    grey = colour.ndim == 2
+    rgb = np.repeat(colour[..., None], 3, axis=2) if grey else cv2.cvtColor(colour, cv2.COLOR_BGR2RGB)
+    array = rgb.astype(np.float32) / np.float32(FULL_SCALE[colour.dtype])
+    tensor = torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))
+    return StoredImage(tensor, colour.dtype, grey, alpha)
 
 
 def load_image(path) -> torch.Tensor:
-    """Read an 8-bit image file as ``(3, H, W)`` float32 sRGB in [0, 1]."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError(f"path: cannot read an image from {str(path)!r}")
-    return to_tensor(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    """Read an image file as ``(3, H, W)`` float32 sRGB in [0, 1] (see :func:`read_image`;
+    grey is repeated to three channels, alpha is dropped)."""
+    return read_image(path).rgb
 
 
-def save_image(path, rgb: np.ndarray) -> Path:
-    """Write an HWC uint8 RGB array atomically (temporary file, then rename); returns the path."""
+def check_writable(path, dtype=np.uint8, channels: int = 3) -> None:
+    """Raise ``ValueError`` unless :func:`save_image` can write ``channels`` (1, 3 or 4) channels
+    of ``dtype`` to ``path``'s format (its suffix; none: PNG) without losing any of them."""
+    suffix = Path(path).suffix.lower() or ".png"
+    dtype = np.dtype(dtype)
+    if not cv2.haveImageWriter("image" + suffix):
+        raise ValueError(f"path: cannot write images as {suffix!r}; use .png, .jpg, .bmp or .tif ({str(path)!r})")
+    if dtype not in FULL_SCALE:
+        raise ValueError(f"path: expected pixels of uint8, uint16 or float32, got {dtype}")
+    if dtype != np.uint8 and suffix not in _WRITES[dtype]:
+        raise ValueError(f"path: {suffix!r} files cannot hold {dtype} samples; use one of {_WRITES[dtype]}")
+    if channels not in (1, 3, 4):
+        raise ValueError(f"path: expected 1 (grey), 3 (RGB) or 4 (RGBA) channels, got {channels}")
+    if channels == 4 and suffix not in _WRITES_ALPHA:
+        raise ValueError(f"path: {suffix!r} files cannot hold an alpha channel; use one of {_WRITES_ALPHA}")
+
+
+def save_image(path, pixels: np.ndarray) -> Path:
+    """Write an image atomically (temporary file, then rename); returns the path.
+
+    ``pixels``: ``(H, W)`` grey, ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA, uint8 (any format),
+    uint16 (PNG, TIFF) or float32 (TIFF); see :func:`check_writable`.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ok, encoded = cv2.imencode(path.suffix or ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    channels = 1 if pixels.ndim == 2 else pixels.shape[2]
+    check_writable(path, pixels.dtype, channels)
+    order = {1: None, 3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}[channels]
+    ok, encoded = cv2.imencode(path.suffix or ".png", pixels if order is None else cv2.cvtColor(pixels, order))
     if not ok:
         raise ValueError(f"path: cannot encode an image as {path.suffix!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, encoded.tobytes())
+    return path
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a new hidden temporary file next to ``path`` (created exclusively, so
+    never through a link), then rename it onto ``path``: readers see the old file or the new one.
+    A process killed meanwhile leaves only the ``.<name>.*.tmp`` file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(encoded.tobytes())
+            f.write(data)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
 
 
 def _umask() -> int:

@@ -8,8 +8,22 @@ POSIX paths (plain string order) and renders image ``index`` of that list with t
 ``(0, index)``: its night depends on the pipeline seed and its position only, never on the number
 of workers or on which worker renders it. Each output goes to ``OUTPUT_DIR/<relative path>``
 (same folders, file name and extension; JPEG at OpenCV's default quality 95), written atomically
-by :func:`daynight_aug.io.save_image`. Inputs are only read; ``OUTPUT_DIR`` may not be
-``INPUT_DIR`` nor lie inside it (or the other way round).
+by :func:`daynight_aug.io.save_image`.
+
+Formats are kept: an 8-bit file gives an 8-bit file, 16-bit PNG/TIFF 16-bit, 32-bit float TIFF
+float (values must lie in [0, 1]); alpha is copied unchanged; a grey file is rendered as its grey
+repeated to RGB and written back grey (BT.601 luma of the night image). What OpenCV cannot keep:
+palette and 1/2/4-bit PNGs come out as 8-bit truecolour or grey, grey + alpha PNGs as RGBA, and
+EXIF orientation is applied to the pixels (not stored), except for images with alpha (read as
+stored). Metadata (EXIF, ICC profiles) is not copied.
+
+Inputs are only read, and nothing is written outside ``OUTPUT_DIR``: it may not be
+``INPUT_DIR`` or the depth folder, nor lie inside either (or hold one). Symbolic links *below*
+``OUTPUT_DIR`` (a linked sub-folder, a linked output file, a linked ``params.jsonl``) are never
+written through nor replaced: an image whose destination has one fails (reported, counted), and
+a linked ``pipeline.json`` or ``params.jsonl`` stops the run. ``OUTPUT_DIR`` itself may be a
+link; it is resolved once. (The check runs just before each write; a link swapped in by another
+program between the check and the write is not guarded against.)
 
 Files written in ``OUTPUT_DIR``
 -------------------------------
@@ -30,12 +44,17 @@ after the image has been saved::
 ``Infinity`` (read back by ``json.loads``). If a path appears twice (re-rendered after its output
 went missing), the last line wins; both describe the same image.
 
-Resuming
---------
+Resuming and concurrency
+------------------------
 An image is skipped when its output file exists **and** ``params.jsonl`` has its line; anything
 else is rendered (again). A killed run leaves at most a partial last line, which the next run
-drops. A second run into the same folder must use the same pipeline configuration, seed and depth
-settings (else ``ValueError``); the input and depth folders may have moved.
+drops, and possibly hidden ``.<name>.*.tmp`` files, which are never read (safe to delete). A
+second run into the same folder must use the same pipeline configuration, seed and depth
+settings (else ``ValueError``); the input and depth folders may have moved. A ``pipeline.json``
+that cannot be parsed (or is missing while ``params.jsonl`` has lines) stops the run with a
+``ValueError`` naming the file. One run at a time per output folder: a run holds an exclusive
+lock on ``params.jsonl`` (``fcntl.flock``, POSIX; not on Windows), and a second run started
+meanwhile stops with a ``ValueError`` before writing anything.
 
 Depth
 -----
@@ -43,7 +62,9 @@ With ``depth_dir``, image ``a/b/x.jpg`` takes its depth from ``depth_dir/a/b/x.n
 ``(H, W)``, ``(1, H, W)`` or ``(H, W, 1)`` array, metres or up to scale) or, if there is none,
 ``depth_dir/a/b/x.png`` (16-bit single-channel PNG in **millimetres**, ``metres = value / 1000``;
 KITTI-style ``/256`` maps must be converted). Values 0, NaN and inf are invalid (no reflection).
-The depth must have the image's size; an image without a depth map fails. ``intrinsics`` (a
+The depth must have the image's size. An image without a depth map is rendered without
+reflections (``"depth": null`` in its line), with a warning, and listed in
+:attr:`RenderSummary.without_depth`. ``intrinsics`` (a
 ``(3, 3)`` pinhole matrix in pixels of the images) apply to every image and are required with
 depth. ``camera_height`` (metres, default 1.65) makes up-to-scale depth metric from the ground
 plane; ``camera_height=None`` means the depth is already metric.
@@ -67,11 +88,16 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import cv2
 import numpy as np
 import torch
+
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory locks, one run per output folder is not enforced
+    fcntl = None
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -100,12 +126,14 @@ _MUST_MATCH = ("format", "seed", "epoch", "pipeline", "intrinsics", "camera_heig
 @dataclasses.dataclass
 class RenderSummary:
     """Counts of one run: ``total`` images found, ``rendered`` now, ``skipped`` (done before),
-    ``failed`` as ``(relative path, message)`` pairs."""
+    ``failed`` as ``(relative path, message)`` pairs, and ``without_depth``: the relative paths
+    rendered now without reflections because the depth folder had no map for them."""
 
     total: int = 0
     rendered: int = 0
     skipped: int = 0
     failed: list = dataclasses.field(default_factory=list)
+    without_depth: list = dataclasses.field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
@@ -115,8 +143,9 @@ class RenderSummary:
         return 0
 
     def __str__(self) -> str:
+        no_depth = f" ({len(self.without_depth)} without a depth map: no reflections)" if self.without_depth else ""
         return (
-            f"rendered {self.rendered}, skipped {self.skipped} (already done), "
+            f"rendered {self.rendered}{no_depth}, skipped {self.skipped} (already done), "
             f"failed {len(self.failed)} of {self.total} image(s)"
         )
 
@@ -236,25 +265,44 @@ def _aux(header: dict, depth_dir, depth_rel, shape) -> dict:
     }
 
 
+def _destination(output_dir: Path, rel: str) -> Path:
+    """``output_dir / rel``, refusing a symbolic link anywhere below ``output_dir`` on the way.
+
+    A link inside the output folder (a sub-folder, or the file itself) may lead anywhere, the
+    input folder included, so the render neither writes through one nor replaces one.
+    Links in ``output_dir``'s own path are the user's choice and allowed; ``rel`` is a relative
+    POSIX path.
+    """
+    path = output_dir
+    for part in PurePosixPath(rel).parts:
+        path = path / part
+        if path.is_symlink():
+            raise ValueError(
+                f"output_dir: {str(path)!r} is a symbolic link (to {os.readlink(path)!r}); "
+                "render never writes through or over links inside OUTPUT_DIR"
+            )
+    return path
+
+
 def _render_one(pipeline, header: dict, input_dir, output_dir, depth_dir, index: int, rel: str) -> dict:
-    """Render, save, and return the params line; ``{"path", "error"}`` if the image fails."""
-    from .io import load_image, save_image, to_uint8
+    """Render, save, and return the params line; ``{"path", "error"}`` if the image fails.
+
+    With a depth folder that has no map for ``rel``, the image is rendered without reflections
+    (``"depth": None``; the caller warns).
+    """
+    from .io import read_image, save_image
 
     try:
         source = Path(input_dir) / rel
         sha = _sha256(source)
-        image = load_image(source)
-        depth_rel = None
-        if depth_dir is not None:
-            depth_rel = find_depth(depth_dir, rel)
-            if depth_rel is None:
-                raise ValueError(f"depth: no {Path(rel).with_suffix('').as_posix()}.npy or .png in {str(depth_dir)!r}")
-        shape = tuple(image.shape[-2:])
+        stored = read_image(source)
+        depth_rel = None if depth_dir is None else find_depth(depth_dir, rel)
+        shape = tuple(stored.rgb.shape[-2:])
         aux = _aux(header, depth_dir, depth_rel, shape)
         key = [EPOCH, index]
         with _one_thread():
-            night, params = pipeline(image, key=tuple(key), return_params=True, **aux)
-        save_image(Path(output_dir) / rel, to_uint8(night))
+            night, params = pipeline(stored.rgb, key=tuple(key), return_params=True, **aux)
+        save_image(_destination(Path(output_dir), rel), stored.pixels_like(night))  # checked just before writing
     except Exception as error:  # noqa: BLE001 - one bad file must not stop the run
         return {"path": rel, "error": f"{type(error).__name__}: {error}"}
     return {"path": rel, "key": key, "params": params.to_dict(), "depth": depth_rel, "size": list(shape), "source_sha256": sha}
@@ -312,16 +360,61 @@ def _drop_partial_line(path: Path) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def _check_separate(input_dir: Path, output_dir: Path) -> None:
-    a, b = input_dir.resolve(), output_dir.resolve()
+def _check_separate(folder: Path, output_dir: Path, name: str) -> None:
+    """Refuse an ``output_dir`` equal to ``folder`` (an input), inside it, or holding it."""
+    a, b = folder.resolve(), output_dir.resolve()
     if a == b or a in b.parents or b in a.parents:
-        raise ValueError(f"output_dir: must not be the input folder, nor inside it or hold it ({str(b)!r} vs {str(a)!r})")
+        raise ValueError(f"output_dir: must not be the {name}, nor inside it or hold it ({str(b)!r} vs {str(a)!r})")
 
 
 def _write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    from .io import write_atomic
+
+    write_atomic(path, (json.dumps(data, indent=2) + "\n").encode("utf-8"))
+
+
+def _read_header(path: Path) -> dict:
+    """The ``pipeline.json`` at ``path``; ``ValueError`` naming the file if it is not one."""
+    try:
+        header = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        header, detail = None, f" ({error})"
+    else:
+        detail = ""
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise ValueError(
+            f"output_dir: {str(path)!r} is not a {FORMAT!r} {PIPELINE_FILE}{detail}; it records the "
+            "settings of the run in that folder: restore it, or render into a new folder"
+        )
+    return header
+
+
+@contextlib.contextmanager
+def _locked_record(path: Path):
+    """``params.jsonl`` open for appending (an OS file descriptor), locked for this run alone.
+
+    Raises ``ValueError`` if another process holds the lock (a render into the same folder).
+    """
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o666)
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ValueError(
+                    f"output_dir: another daynight-aug render is writing into {str(path.parent)!r}; "
+                    "wait for it to finish (then rerun to resume) or use another output folder"
+                ) from None
+        yield fd
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _append_line(fd: int, line: dict) -> None:
+    """Append one JSON line through ``fd`` (opened with ``O_APPEND``)."""
+    data = (json.dumps(line) + "\n").encode("utf-8")
+    while data:
+        data = data[os.write(fd, data) :]
 
 
 def _header(pipeline, input_dir, depth_dir, intrinsics, camera_height) -> dict:
@@ -376,16 +469,15 @@ def render_folder(
 
     Returns a :class:`RenderSummary`; bad images are reported, counted and skipped.
     """
-    from tqdm import tqdm
-
     log = sys.stderr if log is None else log
     input_dir, output_dir = Path(input_dir), Path(output_dir)
-    _check_separate(input_dir, output_dir)
+    _check_separate(input_dir, output_dir, "input folder")
     rels = find_images(input_dir)
     if depth_dir is not None:
         depth_dir = Path(depth_dir)
         if not depth_dir.is_dir():
             raise ValueError(f"depth_dir: not a folder: {str(depth_dir)!r}")
+        _check_separate(depth_dir, output_dir, "depth folder")
         if intrinsics is None:
             raise ValueError("intrinsics: rendering with depth needs the camera matrix (--intrinsics FILE)")
         if isinstance(intrinsics, (str, os.PathLike)):
@@ -403,58 +495,87 @@ def render_folder(
     if not rels:  # nothing to do: leave no output folder behind
         return RenderSummary()
     header = _header(pipeline, input_dir, depth_dir, intrinsics, camera_height)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    header_path = output_dir / PIPELINE_FILE
-    if header_path.exists():
-        previous = json.loads(header_path.read_text(encoding="utf-8"))
-        changed = [k for k in _MUST_MATCH if previous.get(k) != header[k]]
-        if changed:
-            raise ValueError(
-                f"output_dir: {str(output_dir)!r} holds a run with different settings ({', '.join(changed)}); "
-                "use a new output folder or the same settings"
-            )
-    else:
-        _write_json_atomic(header_path, header)
-
-    params_path = output_dir / PARAMS_FILE
-    _drop_partial_line(params_path)
-    done = read_params(output_dir)
     summary = RenderSummary(total=len(rels))
-    todo = []
-    for index, rel in enumerate(rels):
-        if rel in done and (output_dir / rel).is_file():
-            summary.skipped += 1
+    with _open_output(output_dir, header) as record:
+        done = read_params(output_dir)
+        todo = []
+        for index, rel in enumerate(rels):
+            if rel in done and (output_dir / rel).is_file():
+                summary.skipped += 1
+            else:
+                todo.append((index, rel))
+        if todo:
+            _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record, summary, progress, log)
+    return summary
+
+
+@contextlib.contextmanager
+def _open_output(output_dir: Path, header: dict):
+    """Create or resume ``output_dir``: yields ``params.jsonl``'s locked descriptor.
+
+    Refuses (``ValueError``) a linked ``pipeline.json`` or ``params.jsonl``, a render already
+    running there, an unreadable ``pipeline.json``, or one from a run with other settings.
+    """
+    output_dir.mkdir(parents=True, exist_ok=True)
+    header_path, params_path = _destination(output_dir, PIPELINE_FILE), _destination(output_dir, PARAMS_FILE)
+    had_lines = params_path.exists() and params_path.stat().st_size > 0
+    with _locked_record(params_path) as record:
+        if header_path.exists():
+            previous = _read_header(header_path)
+            changed = [k for k in _MUST_MATCH if previous.get(k) != header[k]]
+            if changed:
+                raise ValueError(
+                    f"output_dir: {str(output_dir)!r} holds a run with different settings ({', '.join(changed)}); "
+                    "use a new output folder or the same settings"
+                )
+        elif had_lines:
+            raise ValueError(
+                f"output_dir: {str(params_path)!r} has lines but {PIPELINE_FILE} is missing, so the settings "
+                "of those renders are unknown: restore it, or render into a new folder"
+            )
         else:
-            todo.append((index, rel))
-    if not todo:
-        return summary
+            _write_json_atomic(header_path, header)
+        _drop_partial_line(params_path)
+        yield record
+
+
+def _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record, summary, progress, log) -> None:
+    """Render ``todo`` (``(index, rel)`` pairs), append their lines to ``record``, count them."""
+    from tqdm import tqdm
 
     config = header["pipeline"]
     args = (config, header, str(input_dir), str(output_dir), None if depth_dir is None else str(depth_dir))
     bar = tqdm(total=len(todo), unit="img", desc="render", file=sys.stderr, disable=not progress, dynamic_ncols=True)
-    with open(params_path, "a", encoding="utf-8") as record, bar:
 
-        def take(result: dict) -> None:
-            if "error" in result:
-                summary.failed.append((result["path"], result["error"]))
-                message = f"daynight-aug render: skipped {result['path']}: {result['error']}"
-                if progress and log is sys.stderr:
-                    tqdm.write(message, file=sys.stderr)
-                else:
-                    print(message, file=log)
-            else:  # the image is saved: now record it
-                record.write(json.dumps(result) + "\n")
-                record.flush()
-                summary.rendered += 1
-            bar.update(1)
+    def report(message: str) -> None:
+        if progress and log is sys.stderr:
+            tqdm.write(message, file=sys.stderr)
+        else:
+            print(message, file=log)
 
+    def take(result: dict) -> None:
+        if "error" in result:
+            summary.failed.append((result["path"], result["error"]))
+            report(f"daynight-aug render: skipped {result['path']}: {result['error']}")
+        else:  # the image is saved: now record it
+            _append_line(record, result)
+            summary.rendered += 1
+            if header["uses_depth"] and result["depth"] is None:
+                summary.without_depth.append(result["path"])
+                stem = Path(result["path"]).with_suffix("").as_posix()
+                report(
+                    f"daynight-aug render: warning: no depth map {stem}.npy or .png in {args[4]!r}: "
+                    f"rendered {result['path']} without reflections"
+                )
+        bar.update(1)
+
+    with bar:
         if workers == 1 or len(todo) == 1:
             pipe = _build(config)
             for index, rel in todo:
                 take(_render_one(pipe, header, *args[2:], index, rel))
         else:
             _render_pool(todo, args, min(workers, len(todo)), take)
-    return summary
 
 
 def _render_pool(todo, args, workers: int, take) -> None:
@@ -488,31 +609,32 @@ def _render_pool(todo, args, workers: int, take) -> None:
 
 
 def rerender(output_dir, relative_path, input_dir=None, depth_dir=None) -> np.ndarray:
-    """Re-render output ``relative_path`` of a run exactly: HWC uint8 RGB, the array its file was
-    encoded from (equal to the decoded file for PNG, BMP and TIFF; for JPEG, encoding it again
-    gives the file's bytes).
+    """Re-render output ``relative_path`` of a run exactly: the array its file was encoded from,
+    in the input's layout (``(H, W)`` grey, ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA; uint8,
+    uint16 or float32: see the module docstring). It equals the decoded file for PNG, BMP and
+    TIFF; for JPEG, encoding it again gives the file's bytes.
 
     The pipeline comes from ``OUTPUT_DIR/pipeline.json``, the parameters from the image's line in
     ``params.jsonl``; the input (and depth) are read from the recorded folders, or from
     ``input_dir`` / ``depth_dir`` if given (moved data). Raises ``ValueError`` if the input file
     changed since it was rendered (SHA-256) or the image was never rendered.
     """
-    from .io import load_image, to_uint8
+    from .io import read_image
     from .pipeline import DayToNightParams
 
     output_dir = Path(output_dir)
     rel = Path(relative_path).as_posix()
-    header = json.loads((output_dir / PIPELINE_FILE).read_text(encoding="utf-8"))
+    header = _read_header(output_dir / PIPELINE_FILE)
     line = read_params(output_dir).get(rel)
     if line is None:
         raise ValueError(f"relative_path: {rel!r} has no line in {str(output_dir / PARAMS_FILE)!r}")
     source = Path(input_dir or header["input_dir"]) / rel
     if _sha256(source) != line["source_sha256"]:
         raise ValueError(f"relative_path: the input {str(source)!r} changed since it was rendered")
-    image = load_image(source)
-    aux = _aux(header, depth_dir or header["depth_dir"], line["depth"], tuple(image.shape[-2:]))
+    stored = read_image(source)
+    aux = _aux(header, depth_dir or header["depth_dir"], line["depth"], tuple(stored.rgb.shape[-2:]))
     pipeline = _build(header["pipeline"])
     params = DayToNightParams.from_dict(line["params"])
     with _one_thread():
-        night = pipeline.apply(image, params, **aux)
-    return to_uint8(night)
+        night = pipeline.apply(stored.rgb, params, **aux)
+    return stored.pixels_like(night)
