@@ -4,6 +4,10 @@
 import hashlib
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -13,7 +17,7 @@ from daynight_aug.cli import main
 from daynight_aug.flares import ProceduralBank
 from daynight_aug.io import save_image
 from daynight_aug import render
-from daynight_aug.render import PARAMS_FILE, PIPELINE_FILE, render_folder
+from daynight_aug.render import PARAMS_FILE, PIPELINE_FILE, read_params, render_folder
 
 H, W = 16, 24
 NAMES = ["a.png", "sub/deeper/chelsea.png", "sub/top.png"]
@@ -97,6 +101,17 @@ def test_symlinked_run_records_stop_the_run(tmp_path, record):
     assert snapshot(src) == before and snapshot(out) == {record: ("link", str(src / "a.png"))}
 
 
+def test_a_hard_linked_params_jsonl_is_not_appended_to(tmp_path):
+    src, out = tree(tmp_path / "in"), tmp_path / "out"
+    out.mkdir()
+    (src / "notes.jsonl").write_text("{}\n")
+    os.link(src / "notes.jsonl", out / PARAMS_FILE)
+    before = snapshot(src)
+    with pytest.raises(ValueError, match="has 1 other hard link"):
+        render_folder(src, out, noise_only(), progress=False)
+    assert snapshot(src) == before and not (out / PIPELINE_FILE).exists()
+
+
 @pytest.mark.parametrize("where", ["same", "inside", "holds", "link to it"])
 @pytest.mark.parametrize("folder", ["input", "depth"])
 def test_the_output_may_not_be_an_input_folder_nor_inside_one(tmp_path, capsys, where, folder):
@@ -143,3 +158,40 @@ def test_a_corrupt_or_missing_pipeline_json_on_resume_names_the_file(tmp_path, c
     header.write_text("{}")
     with pytest.raises(ValueError, match="is not a 'daynight-aug render 1' pipeline.json"):
         render.rerender(out, "a.png")
+
+
+KILLED_RUN = """
+import sys
+from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
+from daynight_aug.flares import ProceduralBank
+from daynight_aug.render import render_folder
+bank = ProceduralBank(count=1, size=16, progress=False, lazy=True)
+render_folder(sys.argv[1], sys.argv[2], DayToNight(BrightnessPeak(bank), ImagingNoise(), 0.0, 1.0, seed=2), progress=False)
+"""
+
+
+def test_a_run_killed_mid_render_resumes_to_the_same_bytes(tmp_path):
+    """SIGKILL a render once its first image is recorded; the resumed folder equals a clean run's,
+    and exactly the images with a complete line are skipped."""
+    names = [f"f{i // 4}/{i}.png" for i in range(10)]
+    src = tmp_path / "in"
+    for i, name in enumerate(names):
+        save_image(src / name, np.random.default_rng(i).integers(0, 256, (96, 128, 3)).astype(np.uint8))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    killed = tmp_path / "killed"
+    child = subprocess.Popen([sys.executable, "-c", KILLED_RUN, str(src), str(killed)], env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while not (killed / PARAMS_FILE).is_file() or not (killed / PARAMS_FILE).stat().st_size:
+            assert child.poll() is None and time.monotonic() < deadline, "the child ended before its first image"
+            time.sleep(0.002)
+        child.send_signal(signal.SIGKILL)
+    finally:
+        child.wait()
+    complete = len(read_params(killed))  # lines written whole before the kill
+    resumed = render_folder(src, killed, noise_only(), progress=False)
+    assert (resumed.skipped, resumed.rendered, resumed.failed) == (complete, 10 - complete, [])
+    clean = tmp_path / "clean"
+    render_folder(src, clean, noise_only(), progress=False)
+    assert {n: (killed / n).read_bytes() for n in names} == {n: (clean / n).read_bytes() for n in names}
+    assert sorted(json.loads(t)["path"] for t in (killed / PARAMS_FILE).read_text().splitlines()) == sorted(names)

@@ -168,12 +168,14 @@ def save_image(path, pixels: np.ndarray) -> Path:
 
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to a new hidden temporary file next to ``path`` (created exclusively, so
-    never through a link), then rename it onto ``path``: readers see the old file or the new one.
-    A process killed meanwhile leaves only the ``.<name>.*.tmp`` file."""
+    never through a link), flush it to disk, then rename it onto ``path``: readers see the old
+    file or the whole new one. A process killed meanwhile leaves only the ``.<name>.*.tmp`` file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:

@@ -393,10 +393,16 @@ def _read_header(path: Path) -> dict:
 def _locked_record(path: Path):
     """``params.jsonl`` open for appending (an OS file descriptor), locked for this run alone.
 
-    Raises ``ValueError`` if another process holds the lock (a render into the same folder).
+    Raises ``ValueError`` if another process holds the lock (a render into the same folder), or
+    if the file has other hard links (appending would change them too).
     """
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o666)
     try:
+        if os.fstat(fd).st_nlink != 1:
+            raise ValueError(
+                f"output_dir: {str(path)!r} has {os.fstat(fd).st_nlink - 1} other hard link(s); render "
+                "appends to it in place, so it must be the only name of its file"
+            )
         if fcntl is not None:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
