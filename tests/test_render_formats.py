@@ -160,8 +160,8 @@ def test_read_image_errors(tmp_path):
         ("x.bmp", np.uint16, 1, r"'\.bmp' files cannot hold uint16"),
         ("x.png", np.float32, 3, r"'\.png' files cannot hold float32"),
         ("x.jpg", np.uint8, 4, r"'\.jpg' files cannot hold an alpha channel"),
-        ("x.png", np.uint8, 2, "expected 1 .grey., 3 .RGB. or 4 .RGBA. channels, got 2"),
-        ("x.png", np.int32, 3, "expected pixels of uint8, uint16 or float32, got int32"),
+        ("x.png", np.uint8, 2, r"channels: expected 1 .grey., 3 .RGB. or 4 .RGBA., got 2"),
+        ("x.png", np.int32, 3, "dtype: expected uint8, uint16 or float32 pixels, got int32"),
     ],
 )
 def test_save_image_refuses_what_the_format_would_silently_lose(tmp_path, name, dtype, channels, message):
@@ -171,3 +171,10 @@ def test_save_image_refuses_what_the_format_would_silently_lose(tmp_path, name, 
     with pytest.raises(ValueError, match=message):
         save_image(tmp_path / name, np.zeros((4, 4, channels), dtype))
     assert not list(tmp_path.iterdir())
+
+
+def test_save_image_refuses_arrays_that_are_not_images(tmp_path):
+    with pytest.raises(ValueError, match=r"pixels: expected an \(H, W\), \(H, W, 3\) or \(H, W, 4\) array, got \(4,\)"):
+        save_image(tmp_path / "x.png", np.zeros(4, np.uint8))
+    with pytest.raises(ValueError, match="got list"):
+        save_image(tmp_path / "x.png", [[0, 1]])

@@ -139,11 +139,11 @@ def check_writable(path, dtype=np.uint8, channels: int = 3) -> None:
     if not cv2.haveImageWriter("image" + suffix):
         raise ValueError(f"path: cannot write images as {suffix!r}; use .png, .jpg, .bmp or .tif ({str(path)!r})")
     if dtype not in FULL_SCALE:
-        raise ValueError(f"path: expected pixels of uint8, uint16 or float32, got {dtype}")
+        raise ValueError(f"dtype: expected uint8, uint16 or float32 pixels, got {dtype}")
     if dtype != np.uint8 and suffix not in _WRITES[dtype]:
         raise ValueError(f"path: {suffix!r} files cannot hold {dtype} samples; use one of {_WRITES[dtype]}")
     if channels not in (1, 3, 4):
-        raise ValueError(f"path: expected 1 (grey), 3 (RGB) or 4 (RGBA) channels, got {channels}")
+        raise ValueError(f"channels: expected 1 (grey), 3 (RGB) or 4 (RGBA), got {channels}")
     if channels == 4 and suffix not in _WRITES_ALPHA:
         raise ValueError(f"path: {suffix!r} files cannot hold an alpha channel; use one of {_WRITES_ALPHA}")
 
@@ -155,6 +155,9 @@ def save_image(path, pixels: np.ndarray) -> Path:
     uint16 (PNG, TIFF) or float32 (TIFF); see :func:`check_writable`.
     """
     path = Path(path)
+    if not isinstance(pixels, np.ndarray) or pixels.ndim not in (2, 3):
+        shape = getattr(pixels, "shape", type(pixels).__name__)
+        raise ValueError(f"pixels: expected an (H, W), (H, W, 3) or (H, W, 4) array, got {shape}")
     channels = 1 if pixels.ndim == 2 else pixels.shape[2]
     check_writable(path, pixels.dtype, channels)
     order = {1: None, 3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}[channels]

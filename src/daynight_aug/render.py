@@ -18,12 +18,13 @@ EXIF orientation is applied to the pixels (not stored), except for images with a
 stored). Metadata (EXIF, ICC profiles) is not copied.
 
 Inputs are only read, and nothing is written outside ``OUTPUT_DIR``: it may not be
-``INPUT_DIR`` or the depth folder, nor lie inside either (or hold one). Symbolic links *below*
-``OUTPUT_DIR`` (a linked sub-folder, a linked output file, a linked ``params.jsonl``) are never
-written through nor replaced: an image whose destination has one fails (reported, counted), and
-a linked ``pipeline.json`` or ``params.jsonl`` stops the run. ``OUTPUT_DIR`` itself may be a
-link; it is resolved once. (The check runs just before each write; a link swapped in by another
-program between the check and the write is not guarded against.)
+``INPUT_DIR`` or the depth folder, nor lie inside either, nor hold one (compared resolved).
+Symbolic links *below* ``OUTPUT_DIR`` are never written through nor replaced: an image whose
+destination passes through one (a linked sub-folder) or is one fails (reported, counted); a
+linked ``pipeline.json`` or ``params.jsonl``, or a ``params.jsonl`` with other hard links,
+stops the run. ``OUTPUT_DIR`` itself and the folders above it may be links. (Each destination
+is checked just before its write; a link swapped in by another program between the check and
+the write is not guarded against.)
 
 Files written in ``OUTPUT_DIR``
 -------------------------------
@@ -64,9 +65,8 @@ With ``depth_dir``, image ``a/b/x.jpg`` takes its depth from ``depth_dir/a/b/x.n
 KITTI-style ``/256`` maps must be converted). Values 0, NaN and inf are invalid (no reflection).
 The depth must have the image's size. An image without a depth map is rendered without
 reflections (``"depth": null`` in its line), with a warning, and listed in
-:attr:`RenderSummary.without_depth`. ``intrinsics`` (a
-``(3, 3)`` pinhole matrix in pixels of the images) apply to every image and are required with
-depth. ``camera_height`` (metres, default 1.65) makes up-to-scale depth metric from the ground
+:attr:`RenderSummary.without_depth`. ``intrinsics`` (a ``(3, 3)`` pinhole matrix in pixels of
+the images) apply to every image and are required with depth. ``camera_height`` (metres, default 1.65) makes up-to-scale depth metric from the ground
 plane; ``camera_height=None`` means the depth is already metric.
 
 Determinism
