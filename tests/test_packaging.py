@@ -7,6 +7,7 @@ build isolation), and the wheel is built from the unpacked sdist, as ``pip`` wou
 import ast
 import email
 import importlib.metadata
+import runpy
 import shutil
 import subprocess
 import sys
@@ -168,7 +169,10 @@ def test_dev_extra_installs_every_module_the_tests_import():
         )
 
 
-def test_python_m_daynight_aug_runs_the_cli():
-    done = subprocess.run([sys.executable, "-m", "daynight_aug", "--version"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == f"daynight-aug {daynight_aug.__version__}"
+def test_python_m_daynight_aug_runs_the_cli(monkeypatch, capsys):
+    # runpy.run_module is what ``python -m`` calls; in-process, it skips a second torch import.
+    monkeypatch.setattr(sys, "argv", ["daynight_aug", "--version"])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_module("daynight_aug", run_name="__main__", alter_sys=True)
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"daynight-aug {daynight_aug.__version__}"
