@@ -53,7 +53,8 @@ def dists(tmp_path_factory):
             shutil.copy2(ROOT / name, source / name)
     sdist = _build("build_sdist", source, tmp / "dist")
     with tarfile.open(sdist) as tar:
-        tar.extractall(tmp / "unpacked", filter="data")
+        safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}  # Python >= 3.11.4
+        tar.extractall(tmp / "unpacked", **safe)
         sdist_names = {name.split("/", 1)[1] for name in tar.getnames() if "/" in name}
     (unpacked,) = (tmp / "unpacked").iterdir()
     wheel = _build("build_wheel", unpacked, tmp / "dist")
@@ -120,17 +121,15 @@ def test_torch_and_the_integrations_have_lower_bounds_only():
     assert seen == bounded
 
 
-def test_all_and_dev_extras_install_the_integrations():
-    extras = PYPROJECT["project"]["optional-dependencies"]
-    assert extras["all"] == ["daynight-aug[albumentations,torchvision]"]
-    assert "daynight-aug[all]" in extras["dev"]
 
 
 def _expanded(names: list[str]) -> set[str]:
-    """Distribution names that installing the project with these extras asks for."""
+    """Distribution names that installing the project with these extras asks for (directly)."""
     project = PYPROJECT["project"]
-    wanted, todo, done = set(), [Requirement(t) for t in project["dependencies"]], set()
-    todo += [Requirement(f"{project['name']}[{','.join(names)}]")]
+    wanted, done = set(), set()
+    todo = [Requirement(text) for text in project["dependencies"]]
+    if names:
+        todo.append(Requirement(f"{project['name']}[{','.join(names)}]"))
     while todo:
         requirement = todo.pop()
         if canonicalize_name(requirement.name) != canonicalize_name(project["name"]):
@@ -138,8 +137,15 @@ def _expanded(names: list[str]) -> set[str]:
             continue
         for extra in sorted(requirement.extras - done):
             done.add(extra)
-            todo += [Requirement(t) for t in project["optional-dependencies"][extra]]
+            todo += [Requirement(text) for text in project["optional-dependencies"][extra]]
     return wanted
+
+
+def test_each_integration_extra_installs_its_library_and_all_and_dev_install_every_one():
+    assert "albumentations" in _expanded(["albumentations"]) - _expanded([])
+    assert "torchvision" in _expanded(["torchvision"]) - _expanded([])
+    integrations = _expanded(["albumentations", "torchvision"])
+    assert integrations <= _expanded(["all"]) <= _expanded(["dev"])
 
 
 def _modules_the_tests_import() -> set[str]:
