@@ -67,3 +67,21 @@ def uniform(shape, generator: Generators, device, dtype=torch.float32) -> torch.
 def normal(shape, generator: Generators, device, dtype=torch.float32) -> torch.Tensor:
     """Standard normal samples."""
     return _fill(torch.empty(shape, dtype=dtype, device=device), generator, "normal")
+
+
+def generator_state(generator: torch.Generator) -> tuple[str, bytes]:
+    """A picklable snapshot of ``generator``: its device and its state as bytes.
+
+    A ``torch.Generator`` pickles, but its state tensor fails to rebuild in DataLoader workers
+    started with ``spawn`` or ``forkserver`` ("unable to resize file"); objects that hold one store
+    this snapshot in ``__getstate__`` and rebuild it with :func:`generator_from_state`.
+    """
+    return str(generator.device), generator.get_state().numpy().tobytes()
+
+
+def generator_from_state(snapshot: tuple[str, bytes]) -> torch.Generator:
+    """The generator of a :func:`generator_state` snapshot, continuing where the original stood."""
+    device, state = snapshot
+    generator = torch.Generator(device=device)
+    generator.set_state(torch.frombuffer(bytearray(state), dtype=torch.uint8))
+    return generator

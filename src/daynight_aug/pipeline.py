@@ -18,6 +18,7 @@ import dataclasses
 import torch
 
 from ._checks import check_image
+from ._rng import generator_from_state, generator_state
 from .params import Params
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .transforms.base import batch_size_of
@@ -138,6 +139,14 @@ class DayToNight:
             self._generator = torch.Generator().manual_seed(info.seed % 2**62)
             self._worker_id = info.id
         return self._generator
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_generator"] = generator_state(self._generator)  # picklable for spawn workers
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _generator=generator_from_state(state["_generator"]))
 
     # -- parameters and application ------------------------------------------------------------
 
