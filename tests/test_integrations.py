@@ -172,15 +172,27 @@ def uint8_chw(seed=0):
 def test_torchvision_compose_with_to_image_and_to_dtype(tv):
     v2, tv_tensors, adapter = tv
     compose = v2.Compose([v2.ToImage(), v2.ToDtype(torch.float32, scale=True), adapter.DayToNight(make_pipeline())])
-    image = uint8_chw()
-    torch.manual_seed(0)
-    out = compose(image)
+    out = compose(uint8_chw())
     assert isinstance(out, tv_tensors.Image) and out.dtype == torch.float32 and out.shape == (3, H, W)
     assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
-    torch.manual_seed(0)
-    assert torch.equal(compose(image), out)
-    torch.manual_seed(1)
-    assert not torch.equal(compose(image), out)
+
+
+def test_torchvision_seed_fixes_the_nights(tv):
+    """seed= reaches the per-call seeds (it used to be ignored): the same seed repeats a run,
+    another seed changes it, and torch's global RNG plays no part."""
+    v2, tv_tensors, adapter = tv
+    image = tv_tensors.Image(uint8_chw())
+
+    def run(seed, global_seed=100):
+        transform = adapter.DayToNight(bpg=BrightnessPeak(blob_bank()), ing=ImagingNoise(), bpg_probability=1.0, ing_probability=1.0, seed=seed)
+        torch.manual_seed(global_seed)
+        return [transform(image) for _ in range(2)]
+
+    first = run(0)
+    assert all(torch.equal(a, b) for a, b in zip(run(0, global_seed=200), first))
+    assert not torch.equal(first[0], first[1])  # successive calls draw new nights
+    other = run(1)
+    assert not torch.equal(other[0], first[0]) and not torch.equal(other[1], first[1])
 
 
 def test_torchvision_types_and_dtypes_are_preserved(tv):
@@ -233,6 +245,67 @@ def test_torchvision_bad_depth_fails_early(tv):
     transform = adapter.DayToNight(make_pipeline(), intrinsics=default_intrinsics(H, W)[0])
     with pytest.raises(ValueError, match="depth"):
         transform(tv_tensors.Image(uint8_chw()), adapter.Depth(torch.ones(1, H, W + 1)))
+
+
+INTEGER_DTYPES = [torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64, torch.uint16, torch.uint32, torch.uint64]
+
+
+@pytest.mark.parametrize("dtype", INTEGER_DTYPES, ids=str)
+def test_torchvision_integer_images_keep_their_range(tv, dtype):
+    """0 is black and the dtype's maximum white, in and out (int32 white used to come back as INT_MIN)."""
+    v2, tv_tensors, adapter = tv
+    top = torch.iinfo(dtype).max
+    levels = [0, 1, top // 3, top // 2, top - 1, top]
+    image = torch.tensor([[levels] * 5] * 3, dtype=dtype)
+    identity = adapter.DayToNight(DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), 0.0, 0.0, seed=0))
+    out = identity(tv_tensors.Image(image))
+    assert type(out) is tv_tensors.Image and out.dtype == dtype and out.shape == image.shape
+    got, want = out.as_subclass(torch.Tensor).tolist(), image.tolist()
+    if torch.iinfo(dtype).bits <= 16:
+        assert got == want  # exact through the float32 pipeline
+    else:  # float32 carries 24 bits: black and white exact, the rest to float32 precision
+        assert all(row[0] == 0 and row[-1] == top for row in got[0])
+        assert all(abs(g - w) <= top * 2.0**-23 for g, w in zip(np.ravel(got), np.ravel(want)))
+
+
+@pytest.mark.parametrize("dtype", [torch.int16, torch.int32], ids=str)
+def test_torchvision_integer_night_is_the_float_night_scaled(tv, dtype):
+    v2, tv_tensors, adapter = tv
+    top = torch.iinfo(dtype).max
+    image = (torch.from_numpy(day_image(np.float64)).permute(2, 0, 1) * top).round().to(dtype)
+    as_float = (image.double() / top).float()
+
+    def night(x):
+        return adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(3))(x)
+
+    out, reference = night(image), night(as_float)
+    assert out.dtype == dtype and int(out.min()) >= 0
+    assert torch.equal(out, (reference.double() * top).round().to(dtype))
+    assert not torch.equal(out, image)
+
+
+def test_torchvision_negative_integer_images_are_refused(tv):
+    v2, tv_tensors, adapter = tv
+    image = torch.full((3, 4, 5), 7, dtype=torch.int16)
+    image[0, 0, 0] = -3
+    with pytest.raises(ValueError, match=r"image: expected torch.int16 values in \[0, 32767\].*minimum of -3"):
+        adapter.DayToNight(make_pipeline())(image)
+
+
+def test_torchvision_plain_tensor_depth_is_refused_not_ignored(tv):
+    """A plain tensor is passed through unmoved by every v2 transform, so as depth it would be
+    silently stale or ignored: refused with a pointer to Depth. Other plain tensors still pass."""
+    v2, tv_tensors, adapter = tv
+    depth_np, k = road_depth()
+    transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None)
+    image = tv_tensors.Image(uint8_chw())
+    for depth in (torch.from_numpy(depth_np), torch.from_numpy(depth_np)[None]):
+        with pytest.raises(TypeError, match=rf"depth: got a plain tensor of shape \({'1, ' if depth.ndim == 3 else ''}{H}, {W}\).*Depth"):
+            transform(image, depth)
+    with pytest.raises(TypeError, match="Depth"):
+        transform(uint8_chw(), torch.from_numpy(depth_np))  # plain image, plain depth
+    out, label = transform(image, torch.tensor([3, 1]))
+    assert out.shape == image.shape and torch.equal(label, torch.tensor([3, 1]))
 
 
 # -- optional dependencies ------------------------------------------------------------------------

@@ -1,20 +1,33 @@
-"""Albumentations 2.x adapter: :class:`DayToNight`, an ``ImageOnlyTransform``.
+"""Albumentations 2.x adapter: :class:`DayToNight`, an ``ImageOnlyTransform``, and
+:func:`follow_intrinsics`, which keeps a camera matrix in the data dict up to date.
 
 >>> import albumentations as A
->>> from daynight_aug.integrations.albumentations import DayToNight
->>> transform = A.Compose(
-...     [A.HorizontalFlip(), DayToNight(intrinsics=K)],      # K: 3x3, pixels of the input
+>>> from daynight_aug.integrations.albumentations import DayToNight, follow_intrinsics
+>>> transform = follow_intrinsics(A.Compose(
+...     [A.RandomCrop(224, 640), A.HorizontalFlip(), DayToNight(seed=0)],
 ...     additional_targets={"depth": "mask"},                # depth follows geometric transforms
 ...     seed=137,                                            # reproducible nights
-... )
->>> night = transform(image=image, depth=depth)["image"]    # image: HWC uint8 or float32
+... ))
+>>> out = transform(image=image, depth=depth, intrinsics=K)  # K: 3x3, pixels of `image`
+>>> night, k = out["image"], out["intrinsics"]               # k: K of the cropped, flipped image
 
-What it does per call: draws one 62-bit seed from Albumentations' random generator
-(``self.random_generator``, which ``A.Compose(..., seed=S)`` seeds), samples a
-:class:`~daynight_aug.DayToNightParams` record from a ``torch.Generator`` seeded with it, and
-applies the wrapped :class:`daynight_aug.DayToNight` with that record. The record (as
-``DayToNightParams.to_dict()``) is the transform's params, so ``ReplayCompose`` logs it and
-replays the identical image.
+What it does per call: draws one 62-bit number from Albumentations' random generator
+(``self.random_generator``, which ``A.Compose(..., seed=S)`` seeds), mixes it with the pipeline
+seed and, inside a DataLoader worker, with ``get_worker_info().seed``
+(:func:`daynight_aug.integrations.call_seed`), samples a :class:`~daynight_aug.DayToNightParams`
+record from a ``torch.Generator`` seeded with the result, and applies the wrapped
+:class:`daynight_aug.DayToNight` with that record. The record (as ``DayToNightParams.to_dict()``)
+is the transform's params, so ``ReplayCompose`` logs it and replays the identical image.
+
+Seeding across DataLoader workers
+---------------------------------
+Albumentations 2.0.8 copies its generator into every worker, so its own transforms draw the same
+numbers in each worker. This adapter's nights do not repeat across workers (the worker seed is
+mixed in) and differ every epoch; with fixed ``Compose(seed=)``, pipeline ``seed`` and DataLoader
+base seed (``torch.manual_seed`` before iterating, or ``DataLoader(generator=...)``) a run
+repeats exactly. With ``num_workers=0`` only the first two matter. The nights do depend on the
+number of workers: for nights that do not, use the core ``daynight_aug.DayToNight`` with
+``key=(epoch, index)`` in the dataset.
 
 Depth and intrinsics
 --------------------
@@ -24,11 +37,13 @@ The depth map is read from the data dict under ``depth_key`` (default ``"depth"`
 (``additional_targets={"depth": "mask"}``) so geometric transforms move it with the image (masks
 are resampled with nearest-neighbour interpolation, right for depth). Intrinsics: a ``(3, 3)``
 matrix under ``intrinsics_key`` (default ``"intrinsics"``) in the data dict wins over the
-constructor's ``intrinsics``. Albumentations does not update intrinsics through crops and
-resizes: give the matrix of the image as it reaches this transform (or place this transform
-before the geometric ones). Depth without intrinsics is an error (``ValueError`` from
-BrightnessPeak). Depth and intrinsics are read at apply time, not stored in the params, so
-replay records stay small and ``ReplayCompose.replay`` uses the depth passed to it.
+constructor's ``intrinsics``. Albumentations itself passes such a matrix through unchanged:
+wrap the pipeline in :func:`follow_intrinsics` so crops, pads, resizes and flips update it (and
+transforms it cannot follow raise), or give the matrix of the image as it reaches this transform.
+Depth without intrinsics is an error (``ValueError`` from BrightnessPeak). Depth and intrinsics
+are read at apply time, not stored in the params, so replay records stay small and
+``ReplayCompose.replay`` uses the depth and matrix passed to it (the transforms it rebuilds are
+not followed: pass the matrix of the image as it reaches this transform).
 
 Serialization
 -------------
@@ -37,13 +52,15 @@ Serialization
 described (an in-memory :class:`~daynight_aug.flares.TensorBank`) is stored as the pipeline object
 itself: ``from_dict`` and ``ReplayCompose`` still work in the same process, but the dict is not
 JSON (``A.save`` fails); use a ``ProceduralBank`` or ``Flare7KBank`` to save to files.
+:func:`follow_intrinsics` is not serialized: call it again on a loaded pipeline. Everything here
+pickles, for DataLoader workers started with ``spawn`` or ``forkserver``.
 """
 
 from __future__ import annotations
 
 import os
 
-from . import missing
+from . import call_seed, crop_intrinsics, flip_intrinsics, missing, resize_intrinsics
 
 # Albumentations checks online for a newer release when imported; this library never uses the
 # network at run time, so skip the check unless the user asked for it.
@@ -51,7 +68,9 @@ os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
 
 try:
     import albumentations
-    from albumentations.core.transforms_interface import ImageOnlyTransform
+    from albumentations.augmentations.crops.transforms import BaseCrop
+    from albumentations.core.composition import BaseCompose
+    from albumentations.core.transforms_interface import DualTransform, ImageOnlyTransform
 except ImportError as error:
     raise missing("albumentations", "albumentations>=2.0", "albumentations") from error
 
@@ -63,7 +82,7 @@ from .. import pipeline as _pipeline
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or str(getattr(albumentations, "__version__", "2")).split(".")[0] in ("0", "1"):
     raise missing("albumentations", f"albumentations>=2.0 (found {albumentations.__version__})", "-U albumentations")
 
-__all__ = ["DayToNight"]
+__all__ = ["DayToNight", "follow_intrinsics"]
 
 _SEED_BOUND = 2**62
 _PIPELINE_ARGS = ("bpg", "ing", "bpg_probability", "ing_probability", "seed")
@@ -93,8 +112,8 @@ class DayToNight(ImageOnlyTransform):
         Data-dict keys read for the depth map and a per-sample camera matrix.
     **pipeline_kwargs
         ``bpg``, ``ing``, ``bpg_probability``, ``ing_probability``, ``seed`` of
-        :class:`daynight_aug.DayToNight`, when ``pipeline`` is None. (The pipeline's own ``seed``
-        does not matter here: draws come from Albumentations' generator.)
+        :class:`daynight_aug.DayToNight`, when ``pipeline`` is None. The pipeline seed is mixed
+        into every call's seed with the number drawn from Albumentations' generator.
 
     Targets: ``image`` ``(H, W, 3)`` and ``images`` ``(N, H, W, 3)``, ``uint8`` or ``float32``
     (float in [0, 1]); the output has the input's dtype and shape (``uint8`` rounded). Each image
@@ -132,8 +151,10 @@ class DayToNight(ImageOnlyTransform):
     # -- parameters ------------------------------------------------------------------------------
 
     def get_params(self) -> dict:
-        """A torch seed from Albumentations' generator (seeded by ``A.Compose(..., seed=S)``)."""
-        return {"daynight_seed": int(self.random_generator.integers(0, _SEED_BOUND))}
+        """A torch seed from Albumentations' generator (seeded by ``A.Compose(..., seed=S)``), the
+        pipeline seed and the DataLoader worker (see the module docstring)."""
+        draw = int(self.random_generator.integers(0, _SEED_BOUND))
+        return {"daynight_seed": call_seed(self.pipeline.seed, draw)}
 
     def get_params_dependent_on_data(self, params: dict, data: dict) -> dict:
         """The pipeline's record for this call's images, as ``DayToNightParams.to_dict()``."""
@@ -194,6 +215,100 @@ class DayToNight(ImageOnlyTransform):
             f"DayToNight(p={self.p}, pipeline={self.pipeline!r}, camera_height={self.camera_height}, "
             f"flat_ground={self.flat_ground}, depth_key={self.depth_key!r}, intrinsics_key={self.intrinsics_key!r})"
         )
+
+
+# -- intrinsics that follow the geometric transforms --------------------------------------------------
+
+# What a camera matrix can follow: pads, crops (``crop_coords``, after ``pad_params``), flips and
+# resizes (any change of size left after the pad and the crop), in that order within one transform.
+_FOLLOWED = (
+    albumentations.HorizontalFlip, albumentations.VerticalFlip, albumentations.Pad, BaseCrop,
+    albumentations.RandomSizedCrop, albumentations.RandomResizedCrop, albumentations.Resize,
+    albumentations.RandomScale, albumentations.LongestMaxSize, albumentations.SmallestMaxSize,
+)
+_GEOMETRIC_MODULES = ("albumentations.augmentations.geometric", "albumentations.augmentations.crops")
+
+
+def follow_intrinsics(transform, key: str = "intrinsics"):
+    """Make the ``(3, 3)`` camera matrix under ``key`` in the data dict follow the geometric
+    transforms of ``transform`` (an ``A.Compose``, any nested composition, or one transform).
+
+    Every geometric transform inside (nested ``OneOf``, ``Sequential`` ... included) updates the
+    matrix when it is applied: pads and crops move the principal point, resizes scale it
+    (``c' = s (c + 0.5) - 0.5``), flips mirror it (``cx' = W - 1 - cx``, skew negated: the matrix
+    of the mirrored scene). Followed: ``HorizontalFlip``, ``VerticalFlip``, ``Pad``,
+    ``PadIfNeeded``, every crop (``RandomCrop``, ``CenterCrop``, ``Crop``, ``RandomResizedCrop``,
+    ``RandomSizedCrop``, ``CropNonEmptyMaskIfExists``, ...; with ``pad_if_needed`` too), ``Resize``,
+    ``RandomScale``, ``LongestMaxSize``, ``SmallestMaxSize``. Other geometric transforms
+    (``Affine``, ``Rotate``, ``RandomRotate90``, ``Transpose``, ``Perspective``, distortions,
+    ``CropAndPad`` ...) raise ``ValueError`` when applied to a call that carries the matrix.
+    Transforms outside Albumentations' geometric and crop modules are taken to keep the geometry.
+
+    The matrix is returned under ``key`` as a float64 array in pixels of the output image, and
+    :class:`DayToNight` (``intrinsics_key`` equal to ``key``) uses it. Works in place (transforms
+    added later are not followed; calling it again is harmless) and returns ``transform``. The
+    hook pickles with the transform; ``A.to_dict`` / ``A.load`` and ``ReplayCompose.replay`` rebuild
+    transforms without it.
+    """
+    if isinstance(transform, BaseCompose):
+        for child in transform.transforms:
+            follow_intrinsics(child, key)
+    elif isinstance(transform, DualTransform) and _moves_pixels(transform):
+        transform.apply_with_params = _FollowIntrinsics(transform, str(key))
+    return transform
+
+
+def _moves_pixels(transform) -> bool:
+    module = type(transform).__module__
+    return module.startswith(_GEOMETRIC_MODULES) and not isinstance(transform, albumentations.Morphological)
+
+
+class _FollowIntrinsics:
+    """A geometric transform's ``apply_with_params``, then the update of the matrix under ``key``."""
+
+    def __init__(self, transform, key: str):
+        self.transform, self.key = transform, key
+
+    def __call__(self, params: dict, *args, **data) -> dict:
+        out = type(self.transform).apply_with_params(self.transform, params, *args, **data)
+        if data.get(self.key) is not None:
+            out[self.key] = self.moved(params, data[self.key], _image_size(data), _image_size(out))
+        return out
+
+    def moved(self, params: dict, matrix, size, new_size) -> np.ndarray:
+        """The matrix of the output image: after this transform's pad, crop, flip and resize."""
+        transform = self.transform
+        if not isinstance(transform, _FOLLOWED):
+            raise ValueError(
+                f"{self.key}: {type(transform).__name__} moves pixels in a way a pinhole camera matrix cannot follow; "
+                "put DayToNight before it, or leave the matrix out of the data "
+                "(followed: flips, pads, crops and resizes; see follow_intrinsics)"
+            )
+        k = torch.as_tensor(_matrix(matrix, self.key), dtype=torch.float64)
+        (h, w) = size
+        pad = params.get("pad_params") or (params if isinstance(transform, albumentations.Pad) else None)
+        if pad:
+            k = crop_intrinsics(k, -pad["pad_top"], -pad["pad_left"])
+            h, w = h + pad["pad_top"] + pad["pad_bottom"], w + pad["pad_left"] + pad["pad_right"]
+        if "crop_coords" in params:
+            x_min, y_min, x_max, y_max = params["crop_coords"]
+            k = crop_intrinsics(k, y_min, x_min)
+            h, w = y_max - y_min, x_max - x_min
+        if isinstance(transform, (albumentations.HorizontalFlip, albumentations.VerticalFlip)):
+            vertical = isinstance(transform, albumentations.VerticalFlip)
+            k = flip_intrinsics(k, h if vertical else w, vertical=vertical)
+        if (h, w) != tuple(new_size):
+            k = resize_intrinsics(k, (h, w), new_size)
+        return k.numpy()
+
+
+def _image_size(data: dict) -> tuple[int, int]:
+    """``(H, W)`` of the data's ``image`` (or ``images``)."""
+    if "image" in data:
+        return tuple(data["image"].shape[:2])
+    if "images" in data:
+        return tuple(data["images"].shape[1:3])
+    raise ValueError("intrinsics: follow_intrinsics needs an 'image' or 'images' in the data to know the image size")
 
 
 # -- conversions (numpy HWC at this boundary only) ---------------------------------------------------
