@@ -67,6 +67,17 @@ def test_albumentations_dtype_shape_and_seeding(A, adapters, dtype):
     assert not np.array_equal(out, image)
 
 
+def test_albumentations_pipeline_seed_changes_the_nights(A, adapters):
+    image = day_image()
+
+    def run(pipeline_seed):
+        pipeline = DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), 1.0, 1.0, seed=pipeline_seed)
+        return A.Compose([adapters.DayToNight(pipeline)], seed=7)(image=image)["image"]
+
+    assert np.array_equal(run(0), run(0))
+    assert not np.array_equal(run(0), run(1))
+
+
 def test_albumentations_images_target_gives_each_image_its_own_night(A, adapters):
     images = np.stack([day_image()] * 2)
     out = A.Compose([adapters.DayToNight(make_pipeline())], seed=1)(images=images)["images"]

@@ -97,3 +97,8 @@ def test_adapter_nights_differ_per_worker_and_repeat_for_a_fixed_seed(adapter):
     assert not any(torch.equal(a, b) for a, b in itertools.combinations(first, 2))
     assert all(torch.equal(a, b) for a, b in zip(nights_per_worker(night, seed=0), first))
     assert not any(torch.equal(a, b) for a, b in zip(nights_per_worker(night, seed=1), first))
+    torch.manual_seed(0)
+    loader = torch.utils.data.DataLoader(SameImage(night), batch_size=None, num_workers=2)
+    epochs = [list(loader), list(loader)]
+    assert all(torch.equal(a, b) for a, b in zip(epochs[0], first))
+    assert not any(torch.equal(a, b) for a, b in zip(epochs[1], first))  # the next epoch differs

@@ -1,10 +1,13 @@
 """Adapters that drop :class:`daynight_aug.DayToNight` into other augmentation libraries.
 
 - :mod:`daynight_aug.integrations.albumentations`: ``DayToNight``, an Albumentations 2.x
-  ``ImageOnlyTransform`` on ``HWC`` numpy images (``uint8`` or ``float32``).
+  ``ImageOnlyTransform`` on ``HWC`` numpy images (``uint8`` or ``float32``), and
+  ``follow_intrinsics``, which makes a camera matrix in the data dict follow crops, pads, resizes
+  and flips.
 - :mod:`daynight_aug.integrations.torchvision`: ``DayToNight``, a ``torchvision.transforms.v2``
-  transform on ``tv_tensors.Image`` / plain tensors, and ``Depth``, a mask-like ``tv_tensor`` that
-  geometric v2 transforms keep aligned with the image.
+  transform on ``tv_tensors.Image`` / plain tensors, ``Depth``, a mask-like ``tv_tensor`` that
+  geometric v2 transforms keep aligned with the image, and ``Intrinsics``, a camera-matrix
+  ``tv_tensor`` they keep in pixels of the image.
 
 Neither library is a dependency of ``daynight-aug``: each submodule imports its library when it is
 itself imported, and raises an ``ImportError`` that says what to install when it is missing.

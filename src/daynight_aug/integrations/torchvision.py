@@ -117,8 +117,9 @@ class Intrinsics(tv_tensors.TVTensor):
     def _wrap_output(cls, output, args=(), kwargs=None):
         # .to(), .clone(), .detach() ... keep the type (TVTensor's rule); carry canvas_size along.
         like = next(x for x in (*args, *(kwargs or {}).values()) if isinstance(x, Intrinsics))
-        if isinstance(output, torch.Tensor) and not isinstance(output, Intrinsics):
-            return cls._wrap(output, canvas_size=like.canvas_size)
+        if isinstance(output, torch.Tensor):
+            output = output.as_subclass(cls)
+            output.canvas_size = like.canvas_size
         return output
 
     def __repr__(self, *, tensor_contents=None) -> str:
@@ -180,7 +181,9 @@ def _vertical_flip(k: Intrinsics, **kwargs) -> Intrinsics:
     return _moved(flip_intrinsics(_plain(k), k.canvas_size[0], vertical=True), k.canvas_size)
 
 
-def _cannot_follow(functional):
+def _refusal(functional):
+    """A kernel that refuses ``functional``: its pixel motion is not a pinhole camera's."""
+
     def refuse(k: Intrinsics, *args, **kwargs):
         raise ValueError(
             f"intrinsics: F.{functional.__name__} moves pixels in a way a pinhole camera matrix cannot follow; "
@@ -188,11 +191,11 @@ def _cannot_follow(functional):
             "(followed: crop, resized_crop, center_crop, pad, resize, horizontal_flip, vertical_flip)"
         )
 
-    F.register_kernel(functional, Intrinsics)(refuse)
+    return refuse
 
 
 for _functional in (F.affine, F.rotate, F.perspective, F.elastic):
-    _cannot_follow(_functional)
+    F.register_kernel(_functional, Intrinsics)(_refusal(_functional))
 
 
 def _pair(value, name: str) -> tuple[int, int]:
