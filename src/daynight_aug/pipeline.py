@@ -18,7 +18,7 @@ import dataclasses
 import torch
 
 from ._checks import check_image, check_int, check_probability
-from ._rng import check_seed
+from ._rng import check_seed, generator_from_state, generator_state
 from .params import Params
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .transforms.base import batch_size_of
@@ -187,9 +187,19 @@ class DayToNight:
     def _own_generator(self) -> torch.Generator:
         info = torch.utils.data.get_worker_info()
         if info is not None and self._worker_id != info.id:
-            self._generator = torch.Generator().manual_seed(info.seed % 2**62)
+            # the worker seed differs per worker and epoch; mixing in the pipeline seed makes
+            # DayToNight(seed=0) and seed=1 differ inside workers too
+            self._generator = torch.Generator().manual_seed(sample_seed(self.seed, info.seed % 2**63, 0))
             self._worker_id = info.id
         return self._generator
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_generator"] = generator_state(self._generator)  # picklable for spawn workers
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _generator=generator_from_state(state["_generator"]))
 
     # -- parameters and application ------------------------------------------------------------
 
