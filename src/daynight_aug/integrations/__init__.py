@@ -24,7 +24,7 @@ import importlib
 
 import torch
 
-from ..pipeline import sample_seed
+from ..pipeline import KEY_MAX, sample_seed
 
 __all__ = ["albumentations", "torchvision"]
 
@@ -42,10 +42,10 @@ def call_seed(seed: int, draw: int) -> int:
     copied the same stream (fork, spawn or forkserver) do not repeat each other's nights; it is
     derived from the DataLoader's base seed, so a fixed ``torch.manual_seed`` (or
     ``DataLoader(generator=...)``) repeats a run. Mixed as ``sample_seed(seed, worker, draw)``,
-    worker ``-1`` in the main process.
+    with ``worker = info.seed mod (2**63 - 1)`` in a worker and ``2**63 - 1`` in the main process.
     """
     info = torch.utils.data.get_worker_info()
-    return sample_seed(seed, -1 if info is None else info.seed, draw)
+    return sample_seed(seed, KEY_MAX if info is None else info.seed % KEY_MAX, draw)
 
 
 def map_intrinsics(intrinsics: torch.Tensor, scale, offset) -> torch.Tensor:
