@@ -37,6 +37,8 @@ __all__ = [
     "ground_scale",
     "light_depth_limit",
     "light_positions",
+    "map_intrinsics",
+    "resize_intrinsics",
 ]
 
 _METHODS = ("exact", "paper")
@@ -661,3 +663,31 @@ def light_positions(pixel_xy: torch.Tensor, z: torch.Tensor, intrinsics: torch.T
     k = _check_intrinsics(intrinsics, b, dtype, xy.device, f"pixel_xy {tuple(pixel_xy.shape)}")
     x, y = _ray_xy(xy[..., 0], xy[..., 1], k, (-1, 1))
     return torch.stack([x * zz, y * zz, zz], dim=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# intrinsics of transformed images
+# --------------------------------------------------------------------------------------------
+
+
+def map_intrinsics(intrinsics: torch.Tensor, scale, offset) -> torch.Tensor:
+    """The camera matrix ``(..., 3, 3)`` of an image whose pixels moved by ``x' = sx x + tx``,
+    ``y' = sy y + ty`` (pixel centres at integers; ``scale = (sx, sy)``, ``offset = (tx, ty)``).
+
+    ``K' = A K D`` with ``A = [[sx, 0, tx], [0, sy, ty], [0, 0, 1]]`` and
+    ``D = diag(sign sx, sign sy, 1)``: a negative scale (a flip) mirrors the scene, so the focal
+    lengths stay positive and the skew changes sign. The flipped depth map back-projects to that
+    mirrored scene (``K'^-1 A u = D K^-1 u``).
+    """
+    (sx, sy), (tx, ty) = scale, offset
+    a = torch.tensor([[sx, 0.0, tx], [0.0, sy, ty], [0.0, 0.0, 1.0]], dtype=intrinsics.dtype, device=intrinsics.device)
+    mirror = torch.tensor([1.0 if sx > 0 else -1.0, 1.0 if sy > 0 else -1.0, 1.0], dtype=intrinsics.dtype, device=intrinsics.device)
+    return (a @ intrinsics) * mirror + 0.0  # + 0.0: no -0.0 entries
+
+
+def resize_intrinsics(intrinsics: torch.Tensor, old_size, new_size) -> torch.Tensor:
+    """After resizing from ``old_size`` to ``new_size`` (both ``(H, W)`` pixels), as bilinear, area
+    and bicubic resampling map pixel centres: ``x' = s (x + 0.5) - 0.5``, ``s = new / old``."""
+    (h, w), (new_h, new_w) = old_size, new_size
+    sx, sy = new_w / w, new_h / h
+    return map_intrinsics(intrinsics, (sx, sy), (0.5 * sx - 0.5, 0.5 * sy - 0.5))

@@ -24,6 +24,7 @@ import importlib
 
 import torch
 
+from ..functional.geometry import map_intrinsics, resize_intrinsics
 from ..pipeline import KEY_MAX, sample_seed
 
 __all__ = ["albumentations", "torchvision"]
@@ -48,21 +49,6 @@ def call_seed(seed: int, draw: int) -> int:
     return sample_seed(seed, KEY_MAX if info is None else info.seed % KEY_MAX, draw)
 
 
-def map_intrinsics(intrinsics: torch.Tensor, scale, offset) -> torch.Tensor:
-    """The camera matrix ``(..., 3, 3)`` of an image whose pixels moved by ``x' = sx x + tx``,
-    ``y' = sy y + ty`` (pixel centres at integers; ``scale = (sx, sy)``, ``offset = (tx, ty)``).
-
-    ``K' = A K D`` with ``A = [[sx, 0, tx], [0, sy, ty], [0, 0, 1]]`` and
-    ``D = diag(sign sx, sign sy, 1)``: a negative scale (a flip) mirrors the scene, so the focal
-    lengths stay positive and the skew changes sign. The flipped depth map back-projects to that
-    mirrored scene (``K'^-1 A u = D K^-1 u``).
-    """
-    (sx, sy), (tx, ty) = scale, offset
-    a = torch.tensor([[sx, 0.0, tx], [0.0, sy, ty], [0.0, 0.0, 1.0]], dtype=intrinsics.dtype, device=intrinsics.device)
-    mirror = torch.tensor([1.0 if sx > 0 else -1.0, 1.0 if sy > 0 else -1.0, 1.0], dtype=intrinsics.dtype, device=intrinsics.device)
-    return (a @ intrinsics) * mirror + 0.0  # + 0.0: no -0.0 entries
-
-
 def crop_intrinsics(intrinsics: torch.Tensor, top: float, left: float) -> torch.Tensor:
     """After cropping at ``(top, left)`` pixels (negative: padding): ``c' = c - (left, top)``."""
     return map_intrinsics(intrinsics, (1.0, 1.0), (-left, -top))
@@ -73,14 +59,6 @@ def flip_intrinsics(intrinsics: torch.Tensor, size: int, vertical: bool = False)
     one ``size`` pixels high): ``cx' = size - 1 - cx`` (or ``cy'``), the scene mirrored."""
     scale, offset = ((1.0, -1.0), (0.0, size - 1.0)) if vertical else ((-1.0, 1.0), (size - 1.0, 0.0))
     return map_intrinsics(intrinsics, scale, offset)
-
-
-def resize_intrinsics(intrinsics: torch.Tensor, old_size, new_size) -> torch.Tensor:
-    """After resizing from ``old_size`` to ``new_size`` (both ``(H, W)`` pixels), as bilinear, area
-    and bicubic resampling map pixel centres: ``x' = s (x + 0.5) - 0.5``, ``s = new / old``."""
-    (h, w), (new_h, new_w) = old_size, new_size
-    sx, sy = new_w / w, new_h / h
-    return map_intrinsics(intrinsics, (sx, sy), (0.5 * sx - 0.5, 0.5 * sy - 0.5))
 
 
 def __getattr__(name: str):

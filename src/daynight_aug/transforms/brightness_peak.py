@@ -480,7 +480,7 @@ class BrightnessPeak(RandomTransform):
         if small != (h, w):
             depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
             image_s = F.interpolate(image, size=small, mode="area")
-            k_s = rescale_intrinsics(intrinsics, small[1] / w, small[0] / h)
+            k_s = geometry.resize_intrinsics(intrinsics, (h, w), small)
         points = geometry.backproject(depth_s, k_s)
         normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
         points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
@@ -677,16 +677,3 @@ def flat_ground_depth(intrinsics: torch.Tensor, camera_height, batch: int, size)
     height = torch.as_tensor(camera_height, dtype=k.dtype, device=k.device).reshape(-1, 1)
     z = torch.where(v > 0, k[:, 1, 1:2] * height / v.clamp(min=1e-6), torch.full((), math.inf, dtype=k.dtype))
     return z[:, None, :, None].expand(batch, 1, h, w).contiguous()
-
-
-def rescale_intrinsics(intrinsics: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
-    """The pinhole matrix of the same camera for an image resized by ``(sx, sy)``.
-
-    Pixel centres at integer coordinates: ``f' = s f`` and ``c' = s (c + 0.5) - 0.5``.
-    """
-    k = intrinsics.clone()
-    k[..., 0, 0] *= sx
-    k[..., 1, 1] *= sy
-    k[..., 0, 2] = sx * (k[..., 0, 2] + 0.5) - 0.5
-    k[..., 1, 2] = sy * (k[..., 1, 2] + 0.5) - 0.5
-    return k
