@@ -3,8 +3,8 @@
 Scikit-image's Middlebury "motorcycle" with its real stereo depth (metric, so
 ``camera_height=None``), ``BrightnessPeak`` with every sample lit (reflections on), over 50 keys:
 
-* newly clipped: output pixels at 8-bit white (>= 254.5 / 255 in every channel... any channel)
-  that were not white in the day photo, as a fraction of the image;
+* newly clipped: output pixels at 8-bit white (>= 254.5 / 255 in any channel) that were not
+  white in the day photo, as a fraction of the image;
 * mean luminance of the output against the day photo's;
 * falloff: the mean reflected light on surfaces within 1 m of a light against beyond 3 m.
 
@@ -17,7 +17,7 @@ import argparse
 
 import torch
 
-from daynight_aug import BrightnessPeak, DayToNight
+from daynight_aug import BrightnessPeak
 from daynight_aug.functional import geometry
 from daynight_aug.functional.flare import LUMA
 from daynight_aug.io import default_depth, default_photo
@@ -33,13 +33,12 @@ def stats(bpg: BrightnessPeak, keys: int, scale: float = 1.0) -> dict:
     """Median newly clipped fraction, mean luminance and the falloff ratio over ``keys`` keys."""
     image, (depth, k) = default_photo()[None], default_depth()
     if scale != 1:
-        size = (round(image.shape[-2] * scale), round(image.shape[-1] * scale))
+        full = tuple(image.shape[-2:])
+        size = (round(full[0] * scale), round(full[1] * scale))
         image = torch.nn.functional.interpolate(image, size=size, mode="area")
         depth = torch.nn.functional.interpolate(depth[None], size=size, mode="nearest")[0]
-        k = k.clone()
-        k[:2] *= scale
+        k = geometry.resize_intrinsics(k, full, size)
     depth = depth[None]
-    pipeline = DayToNight(bpg, None, 1.0, 0.0, seed=0) if False else None
     clipped, lum, near, far = [], [], [], []
     was_white = (image >= WHITE).any(1)
     points = geometry.backproject(depth, k)
@@ -54,10 +53,8 @@ def stats(bpg: BrightnessPeak, keys: int, scale: float = 1.0) -> dict:
         distance = (points[0, :, None] - params.light_position[0, :, :, None, None].permute(1, 0, 2, 3)).norm(dim=0)
         nearest = distance.min(0).values
         valid = depth[0, 0] > 0
-        near.append(float(reflected[valid & (nearest < 1)].sum()))
-        far.append(float(reflected[valid & (nearest > 3)].sum()))
-        near[-1] /= max(int((valid & (nearest < 1)).sum()), 1)
-        far[-1] /= max(int((valid & (nearest > 3)).sum()), 1)
+        for values, region in ((near, valid & (nearest < 1)), (far, valid & (nearest > 3))):
+            values.append(float(reflected[region].sum()) / max(int(region.sum()), 1))
     near_mean, far_mean = sum(near) / keys, sum(far) / keys
     return {
         "median_newly_clipped": float(torch.tensor(clipped).median()),

@@ -26,11 +26,10 @@ def luminance(image):
 def motorcycle_half():
     """The Middlebury motorcycle at half size with its metric depth and intrinsics."""
     image, (depth, k) = default_photo()[None], default_depth()
+    full = tuple(image.shape[-2:])
     image = torch.nn.functional.interpolate(image, scale_factor=0.5, mode="area")
     depth = torch.nn.functional.interpolate(depth[None], size=image.shape[-2:], mode="nearest")
-    k = k.clone()
-    k[:2] *= 0.5
-    return image, depth, k
+    return image, depth, geometry.resize_intrinsics(k, full, tuple(image.shape[-2:]))
 
 
 def test_physical_lighting_on_a_real_photo_does_not_flood(motorcycle_half):
