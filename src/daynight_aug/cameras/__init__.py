@@ -5,6 +5,10 @@
 ['CanonEOS5D4', 'CanonEOS700D', 'CanonEOS70D', 'NikonD850', 'SonyA7S2']
 >>> round(get_camera("SonyA7S2").gaussian_read.mean_sigma(1.0), 2)
 3.38
+
+Your own camera: :func:`calibrate_profile` measures a profile from dark and flat-field frames
+(ELD's procedure, see ``docs/cameras.md``) and :func:`save_profile` writes it for
+:func:`load_profile`.
 """
 
 from __future__ import annotations
@@ -14,18 +18,24 @@ import json
 import os
 from importlib import resources
 
+from .calibrate import IsoCalibration, calibrate_isos, calibrate_profile, profile_from_isos, save_profile
 from .profile import TUKEY_LAMBDA_RANGE, LogLinearFit, NoiseDraw, NoiseProfile, ProfileTable, load_profile
 
 __all__ = [
+    "IsoCalibration",
     "LogLinearFit",
     "NoiseDraw",
     "NoiseProfile",
     "ProfileTable",
     "TUKEY_LAMBDA_RANGE",
+    "calibrate_isos",
+    "calibrate_profile",
     "get_camera",
     "list_cameras",
     "load_profile",
+    "profile_from_isos",
     "resolve_camera",
+    "save_profile",
 ]
 
 

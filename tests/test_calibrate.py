@@ -1,0 +1,197 @@
+"""Camera calibration round trip: frames of a known camera, drawn with numpy/scipy, calibrated back.
+
+The simulated camera (14-bit, DN with the black level subtracted) has, at three ISOs, system gain
+``K`` = 0.25, 1 and 4 DN/e-; read noise of scale ``exp(0.7 log K + log 3)`` DN, Gaussian or
+Tukey-lambda with a different shape per ISO; row noise ``exp(0.5 log K + log 0.6)`` DN; a colour
+bias per Bayer site; 1 % PRNU on the flats; integer DN (quantised). None of this library's noise
+ops draw the frames, so the check is independent of them.
+
+Sample sizes and the tolerances they give (each stated again where it is asserted):
+
+* dark: 8 frames of 128 x 128 per ISO, n = 131,072 read-noise samples and 1,024 row means;
+* flats: 6 pairs of 128 x 128 per ISO, exposures at 5-60 % of the white level.
+"""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+
+from daynight_aug import ImagingNoise
+from daynight_aug.cameras import calibrate_isos, calibrate_profile, load_profile, profile_from_isos, save_profile
+
+BIT_DEPTH = 14
+WHITE = 2**BIT_DEPTH - 1
+GAINS = {400: 0.25, 1600: 1.0, 6400: 4.0}  # ISO -> K, DN/e-
+LAMBDAS = {400: 0.05, 1600: 0.15, 6400: -0.1}  # Tukey shapes of the Tukey-lambda camera
+READ_SLOPE, READ_BIAS = 0.7, math.log(3.0)
+ROW_SLOPE, ROW_BIAS = 0.5, math.log(0.6)
+SITE_BIAS = np.array([[0.8, 0.1], [-0.2, 0.6]])  # DN at (0,0), (0,1) / (1,0), (1,1), times (1 + i / 2)
+N_DARK, SIZE = 8, 128
+FLAT_LEVELS = np.linspace(0.05, 0.6, 6) * WHITE  # DN
+
+
+def read_scale(gain):
+    return math.exp(READ_SLOPE * math.log(gain) + READ_BIAS)
+
+
+def row_sigma(gain):
+    return math.exp(ROW_SLOPE * math.log(gain) + ROW_BIAS)
+
+
+def read_sigma(iso, kind):
+    """True standard deviation of the read noise, DN."""
+    scale = read_scale(GAINS[iso])
+    return scale if kind == "gaussian" else scale * math.sqrt(stats.tukeylambda.var(LAMBDAS[iso]))
+
+
+def simulate(iso, kind, rng):
+    """``(dark (N, H, W), flats (P, 2, H, W))`` of the simulated camera at ``iso``, integer DN."""
+    gain, index = GAINS[iso], list(GAINS).index(iso)
+    bias = np.tile(SITE_BIAS * (1 + index / 2), (SIZE // 2, SIZE // 2))
+
+    def read_and_row(count):
+        shape = (count, SIZE, SIZE)
+        if kind == "gaussian":
+            read = rng.normal(0.0, read_scale(gain), shape)
+        else:
+            read = read_scale(gain) * stats.tukeylambda.rvs(LAMBDAS[iso], size=shape, random_state=rng)
+        return read + row_sigma(gain) * rng.normal(size=(count, SIZE, 1)) + bias
+
+    dark = np.round(read_and_row(N_DARK))
+    prnu = 1 + 0.01 * rng.normal(size=(SIZE, SIZE))
+    electrons = FLAT_LEVELS[:, None, None, None] / gain * prnu
+    shot = gain * rng.poisson(np.broadcast_to(electrons, (len(FLAT_LEVELS), 2, SIZE, SIZE)))
+    flats = np.round(shot + read_and_row(2 * len(FLAT_LEVELS)).reshape(shot.shape))
+    return dark, list(flats)
+
+
+@functools.lru_cache(maxsize=2)
+def calibrate_camera(kind):
+    """``(kind, per-ISO calibrations)`` of the simulated camera with ``kind`` read noise."""
+    rng = np.random.default_rng(12)
+    frames = {iso: simulate(iso, kind, rng) for iso in GAINS}
+    dark = {iso: d for iso, (d, _) in frames.items()}
+    flats = {iso: f for iso, (_, f) in frames.items()}
+    return kind, calibrate_isos(dark, flats, BIT_DEPTH)
+
+
+@pytest.fixture(params=["gaussian", "tukey"])
+def calibrated(request):
+    return calibrate_camera(request.param)
+
+
+def gain_standard_error(iso):
+    """SE of K from the least-squares slope through the origin of ``var - var_dark`` on
+    ``mu - mu_dark``: each pair's temporal variance ``y`` of n = 128**2 pixel differences has
+    SD ``y sqrt(2 / n)``, so ``SE(K) = sqrt(sum x**2 s**2) / sum x**2``."""
+    gain = GAINS[iso]
+    x = FLAT_LEVELS
+    s = (gain * x + read_scale(gain) ** 2) * math.sqrt(2 / SIZE**2)
+    return math.sqrt(np.sum(x**2 * s**2)) / np.sum(x**2)
+
+
+def test_gain_is_recovered_within_3_percent(calibrated):
+    _, isos = calibrated
+    for result in isos:
+        gain = GAINS[int(result.iso)]
+        # SE(K)/K is at most 0.61 % (at K = 0.25): 3 % is at least 4.9 standard errors
+        assert 4.9 * gain_standard_error(int(result.iso)) / gain < 0.03
+        assert result.gain == pytest.approx(gain, rel=0.03)
+        assert result.used.all()
+
+
+def test_read_noise_sigma_within_5_percent_and_tukey_lambda_within_0_05(calibrated):
+    kind, isos = calibrated
+    n = N_DARK * SIZE**2
+    for result in isos:
+        iso = int(result.iso)
+        # the sample SD of n values has relative SE sqrt(kurtosis - 1) / (2 sqrt(n)): 0.2-0.3 % here
+        excess = 0.0 if kind == "gaussian" else float(stats.tukeylambda.stats(LAMBDAS[iso], moments="k"))
+        assert 5 * math.sqrt(excess + 2) / (2 * math.sqrt(n)) < 0.05
+        assert result.gaussian_sigma == pytest.approx(read_sigma(iso, kind), rel=0.05)
+        # Gaussian noise is Tukey-lambda 0.1349 to within its PPCC (Joiner & Rosenblatt 1971)
+        truth = 0.1349 if kind == "gaussian" else LAMBDAS[iso]
+        # the PPCC lambda of n samples has SE about 1 / sqrt(n) (measured: 0.0070 at n = 20,000 and
+        # 0.0023 at 131,072, 12 replicates each); calibration uses 32,768 samples: SE 0.0055,
+        # so 0.05 is 9 standard errors
+        assert result.tukey_lambda == pytest.approx(truth, abs=0.05)
+        if kind == "tukey":
+            # the scale follows the probability plot's slope; 5 % holds with the same margin
+            assert result.tukey_scale == pytest.approx(read_scale(GAINS[iso]), rel=0.05)
+        assert result.ppcc_lambdas[result.ppcc.argmax()] == pytest.approx(result.tukey_lambda, abs=0.06)
+
+
+def test_row_noise_and_colour_bias(calibrated):
+    _, isos = calibrated
+    for index, result in enumerate(isos):
+        gain = GAINS[int(result.iso)]
+        # var(row means) = sigma_row**2 + sigma_read**2 / W from 1,024 rows: relative SE of sigma_row
+        # is about sqrt(2 / 1024) / 2 * (1 + sigma_read**2 / (W sigma_row**2)) <= 2.5 %; 12.5 % = 5 SE
+        assert result.row_sigma == pytest.approx(row_sigma(gain), rel=0.125)
+        # each site mean averages 32,768 values of SD <= 11 DN: SE < 0.07 DN
+        expected = SITE_BIAS * (1 + index / 2)
+        assert result.color_bias_dn == pytest.approx([expected[0, 0], expected[0, 1], expected[1, 1], expected[1, 0]], abs=0.3)
+
+
+def test_log_linear_fits_recover_the_slopes_within_0_05(calibrated):
+    kind, isos = calibrated
+    profile = profile_from_isos(isos, BIT_DEPTH, "simulated")
+    log_k = np.log(list(GAINS.values()))
+    gaussian_truth = np.polyfit(log_k, np.log([read_sigma(iso, kind) for iso in GAINS]), 1)[0]
+    # log sigma per ISO carries an error of <= 0.3 % (read) and 2.5 % (row); over log K in
+    # [-1.39, 1.39] the slope's SE is that / 1.96: <= 0.0015 and 0.013, so 0.05 is >= 3.8 SE
+    assert profile.gaussian_read.slope == pytest.approx(gaussian_truth, abs=0.05)
+    assert profile.row.slope == pytest.approx(ROW_SLOPE, abs=0.05)
+    if kind == "tukey":
+        assert profile.tukey_read.slope == pytest.approx(READ_SLOPE, abs=0.05)
+    else:
+        assert profile.gaussian_read.bias == pytest.approx(READ_BIAS, abs=0.02)
+        assert profile.gaussian_read.sigma < 0.02  # the simulated camera is exactly log-linear
+    assert profile.gain_range == pytest.approx((0.25, 4.0), rel=0.03)
+    assert len(profile.tukey_lambdas) == 3 and len(profile.color_bias_dn) == 3
+
+
+def test_recovered_profile_drives_imaging_noise_with_the_simulated_photon_transfer(tmp_path):
+    _, isos = calibrate_camera("gaussian")
+    path = save_profile(profile_from_isos(isos, BIT_DEPTH, "simulated"), tmp_path / "my_camera.toml")
+    profile = load_profile(path)
+    assert profile == profile_from_isos(isos, BIT_DEPTH, "simulated")  # TOML round trip is exact
+    noise = ImagingNoise(cameras=[profile], gain_range=(1.0, 1.0), noise="P+N", quantize=True)
+    levels = torch.tensor([20.0, 200.0, 2000.0, 8000.0])  # DN
+    raw = levels.reshape(-1, 1, 1, 1).expand(-1, 1, SIZE, SIZE).contiguous()
+    params = noise.sample_params(raw.shape, torch.Generator().manual_seed(3))
+    noisy = noise.add_noise(raw, params).double()
+    variance = noisy.var(dim=(1, 2, 3))
+    # the simulated camera at K = 1: var = K mu + sigma_read**2 + 1/12 (quantisation)
+    expected = 1.0 * levels.double() + read_scale(1.0) ** 2 + 1 / 12
+    # each variance of n = 16,384 pixels has relative SE sqrt(2 / n) = 1.1 %; the drawn read sigma
+    # adds exp(sigma_hat z) with sigma_hat < 0.02; 6 % is > 4 SE
+    assert torch.allclose(variance, expected, rtol=0.06)
+    assert torch.allclose(noisy.mean(dim=(1, 2, 3)), levels.double(), atol=0.5)
+
+
+def test_calibrate_profile_returns_a_profile_and_errors_name_the_argument():
+    rng = np.random.default_rng(5)
+    frames = {iso: simulate(iso, "gaussian", rng) for iso in (400, 1600)}
+    dark = {iso: d[:2, :32, :32] for iso, (d, _) in frames.items()}
+    flats = {iso: [p[:, :32, :32] for p in f] for iso, (_, f) in frames.items()}
+    profile = calibrate_profile(dark, flats, BIT_DEPTH, "two-iso")
+    assert profile.name == "two-iso" and profile.gaussian_read.sigma == 0.0  # two ISOs: no residual
+    with pytest.raises(ValueError, match="flats: expected the ISOs of dark"):
+        calibrate_profile(dark, {400: flats[400]}, BIT_DEPTH, "x")
+    with pytest.raises(ValueError, match=r"dark\[400\]: expected at least two dark frames"):
+        calibrate_profile({**dark, 400: dark[400][:1]}, flats, BIT_DEPTH, "x")
+    with pytest.raises(ValueError, match=r"flats\[400\]: expected flat pairs of shape \(P, 2, 32, 32\)"):
+        calibrate_profile(dark, {**flats, 400: [p[:, :16] for p in flats[400]]}, BIT_DEPTH, "x")
+    with pytest.raises(ValueError, match="below 70%"):
+        calibrate_profile(dark, {**flats, 400: [p * 0 + WHITE for p in flats[400]]}, BIT_DEPTH, "x")
+    with pytest.raises(ValueError, match="at least two ISOs"):
+        calibrate_profile({400: dark[400]}, {400: flats[400]}, BIT_DEPTH, "x")
+    with pytest.raises(ValueError, match="bit_depth"):
+        calibrate_profile(dark, flats, 0, "x")
+    with pytest.raises(TypeError, match="dark: expected a non-empty mapping"):
+        calibrate_profile([], flats, BIT_DEPTH, "x")
