@@ -6,7 +6,7 @@ import rawpy
 import torch
 
 from daynight_aug import ImagingNoise
-from daynight_aug.raw import RawFrame, day_to_night_raw, read_raw, write_dng
+from daynight_aug.raw import RawFrame, day_to_night_raw, preview, read_raw, write_dng
 
 CAM_TO_SRGB = np.array([[1.8, -0.6, -0.2], [-0.25, 1.5, -0.25], [0.05, -0.45, 1.4]])  # rows sum to 1
 
@@ -63,3 +63,16 @@ def test_day_to_night_raw_follows_the_photon_transfer_law_in_bayer_dn():
     assert night.bayer_dn.var() == pytest.approx(2.0 * mean, rel=0.09)
     again = noise.add_noise(torch.full((1, 1, 64, 64), mean), params)
     assert np.array_equal(again[0, 0].numpy(), night.bayer_dn)  # the record reproduces it
+
+
+@pytest.mark.parametrize("pattern", ["RGGB", "GRBG", "GBRG", "BGGR"])
+def test_preview_develops_every_bayer_phase_to_the_same_colour(pattern):
+    # a grey card under the white balance: camera R = 0.5 / 2, G = 0.5, B = 0.5 / 1.6 everywhere
+    value = {"R": 0.25, "G": 0.5, "B": 0.5 / 1.6}
+    tile = np.array([[value[pattern[0]], value[pattern[1]]], [value[pattern[2]], value[pattern[3]]]])
+    card = RawFrame(np.tile(tile, (8, 8)).astype(np.float32) * 1000, white_level=1000.0, cfa_pattern=pattern,
+                    white_balance=(2.0, 1.0, 1.6), cam_to_srgb=CAM_TO_SRGB)
+    image = preview(card)
+    assert image.shape[0] == 3 and image.shape[1] >= 14 and image.shape[2] >= 14
+    # white balanced grey 0.5 stays grey (rows of cam_to_srgb sum to 1), gamma 2.2
+    assert torch.allclose(image, torch.full_like(image, 0.5 ** (1 / 2.2)), atol=1e-5)

@@ -3,7 +3,8 @@
 :func:`read_raw` opens any raw file LibRaw reads (DNG, CR2, CR3, NEF, ARW, RAF with a Bayer
 sensor, ...) into a :class:`RawFrame`; :func:`write_dng` writes one back as a minimal DNG
 (uncompressed CFA, ``tifffile``, which ships with scikit-image); :func:`day_to_night_raw` turns a
-day frame into a noisy night frame in Bayer DN with an :class:`~daynight_aug.ImagingNoise`'s noise.
+day frame into a noisy night frame in Bayer DN with an :class:`~daynight_aug.ImagingNoise`'s noise;
+:func:`preview` develops a frame into an sRGB image.
 
 Units: ``bayer_dn`` is in DN with the black level subtracted (bias frames keep their negative
 values); ``white_level`` is the largest value above black, in DN.
@@ -18,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .functional.unprocess import SRGB_TO_XYZ_D65
+from .functional.unprocess import SRGB_TO_XYZ_D65, demosaic, gamma_compression
 
-__all__ = ["RawFrame", "day_to_night_raw", "read_raw", "write_dng"]
+__all__ = ["RawFrame", "day_to_night_raw", "preview", "read_raw", "write_dng"]
 
 _CFA_CODES = {"R": 0, "G": 1, "B": 2}  # DNG CFAPattern colour codes
 _D65 = 21  # DNG CalibrationIlluminant code
@@ -188,3 +189,21 @@ def day_to_night_raw(frame: RawFrame, noise, generator: torch.Generator | None =
     dark_dn = day * (noise.white_level / frame.white_level) / params.ratio.reshape(-1, 1, 1, 1)
     night = torch.clamp(noise.add_noise(dark_dn, params), max=noise.white_level)
     return dataclasses.replace(frame, bayer_dn=night[0, 0].numpy(), white_level=float(noise.white_level)), params
+
+
+def preview(frame: RawFrame, brightness: float = 1.0) -> torch.Tensor:
+    """A quick development of ``frame``: ``(3, H', W')`` sRGB-encoded float32 in [0, 1].
+
+    ``bayer_dn / white_level * brightness`` (e.g. the light ratio, to brighten a night frame back),
+    white balance, bilinear demosaic (:func:`~daynight_aug.functional.unprocess.demosaic`),
+    ``cam_to_srgb``, clip, gamma 2.2. The mosaic is cropped by one row and/or column to start on
+    a red site (GBRG, GRBG, BGGR) and to even size, so ``H' <= H`` and ``W' <= W``.
+    """
+    dy, dx = divmod(frame.cfa_pattern.index("R"), 2)
+    bayer = np.asarray(frame.bayer_dn, dtype=np.float32)[dy:, dx:]
+    bayer = bayer[: bayer.shape[0] // 2 * 2, : bayer.shape[1] // 2 * 2] * (brightness / frame.white_level)
+    red, blue = frame.white_balance[0], frame.white_balance[2]
+    packed = np.stack([bayer[0::2, 0::2] * red, bayer[0::2, 1::2], bayer[1::2, 0::2], bayer[1::2, 1::2] * blue])
+    camera = demosaic(torch.from_numpy(np.clip(packed, 0.0, 1.0))[None])[0]
+    linear = torch.einsum("ij,jhw->ihw", torch.as_tensor(frame.cam_to_srgb, dtype=torch.float32), camera)
+    return gamma_compression(torch.clamp(linear, 0.0, 1.0))
