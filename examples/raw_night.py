@@ -52,7 +52,7 @@ def main() -> None:
     profile = resolve_camera(args.camera)
     noise = ImagingNoise(
         cameras=[profile], bit_depth=profile.bit_depth, ratio_range=(args.ratio, args.ratio),
-        gain_range=(args.gain, args.gain), row=True, quantize=True,
+        gain_range=(args.gain, args.gain), row=True, quantize=True, color_bias=True,
     )
     day_path = args.day_raw or photo_day_raw(args.out_dir / "day.dng", noise.white_level)
     day = read_raw(day_path)

@@ -12,6 +12,7 @@ Sample sizes and the tolerances they give (each stated again where it is asserte
 * flats: 6 pairs of 128 x 128 per ISO, exposures at 5-60 % of the white level.
 """
 
+import dataclasses
 import functools
 import math
 
@@ -21,7 +22,7 @@ import torch
 from scipy import stats
 
 from daynight_aug import ImagingNoise
-from daynight_aug.cameras import calibrate_isos, calibrate_profile, load_profile, profile_from_isos, save_profile
+from daynight_aug.cameras import calibrate_isos, calibrate_profile, get_camera, load_profile, profile_from_isos, save_profile
 
 BIT_DEPTH = 14
 WHITE = 2**BIT_DEPTH - 1
@@ -195,3 +196,37 @@ def test_calibrate_profile_returns_a_profile_and_errors_name_the_argument():
         calibrate_profile(dark, flats, 0, "x")
     with pytest.raises(TypeError, match="dark: expected a non-empty mapping"):
         calibrate_profile([], flats, BIT_DEPTH, "x")
+
+
+def test_color_bias_option_adds_the_calibrated_per_site_offsets_at_the_nearest_gain():
+    _, isos = calibrate_camera("gaussian")
+    profile = profile_from_isos(isos, BIT_DEPTH, "simulated")
+    for index, gain in enumerate(GAINS.values()):
+        noise = ImagingNoise(cameras=[profile], gain_range=(gain * 1.1, gain * 1.1), noise="N", color_bias=True)
+        zero = torch.zeros(1, 1, SIZE, SIZE)  # a full Bayer mosaic, black-subtracted dark raw
+        dark = noise.add_noise(zero, noise.sample_params(zero.shape, torch.Generator().manual_seed(index)))[0, 0]
+        expected = SITE_BIAS * (1 + index / 2)
+        # each site mean averages 4,096 values of read SD <= 8 DN: SE < 0.13 DN; calibration error < 0.07
+        for i in (0, 1):
+            for j in (0, 1):
+                assert dark[i::2, j::2].mean().item() == pytest.approx(expected[i, j], abs=0.6)
+        without = ImagingNoise(cameras=[profile], gain_range=(gain * 1.1, gain * 1.1), noise="N")
+        assert abs(without.add_noise(zero, noise.sample_params(zero.shape, torch.Generator().manual_seed(index))).mean()) < 0.2
+
+
+def test_color_bias_layouts_for_eld_cameras_rgb_and_packed_mosaics():
+    sony = get_camera("SonyA7S2")
+    rows = np.array(sony.color_bias_dn)
+    kmin, kmax = sony.gain_range
+    # row i of n sits at K_min (K_max / K_min)**(i / (n - 1)); a gain 0.4 rows past row 5 picks row 5
+    near_row_5 = kmin * (kmax / kmin) ** (5.4 / (len(rows) - 1))
+    for gain, row in ((kmin, rows[0]), (kmax, rows[-1]), (near_row_5, rows[5]), (kmax * 3, rows[-1])):
+        noise = ImagingNoise(cameras=["SonyA7S2"], gain_range=(gain, gain), noise="N", color_bias=True)
+        params = noise.sample_params(1, torch.Generator().manual_seed(0))
+        params = dataclasses.replace(params, gaussian_scale=torch.zeros(1))  # the bias alone
+        rgb = noise.add_noise(torch.zeros(1, 3, 2, 2), params)[0, :, 0, 0]
+        assert rgb.tolist() == pytest.approx([row[0], (row[1] + row[3]) / 2, row[2]], abs=1e-6)
+        packed = noise.add_noise(torch.zeros(1, 4, 2, 2), params)[0, :, 0, 0]  # R, Gr, Gb, B
+        assert packed.tolist() == pytest.approx([row[0], row[1], row[3], row[2]], abs=1e-6)
+    assert ImagingNoise(color_bias=True).config()["color_bias"] is True
+    assert ImagingNoise(**ImagingNoise(color_bias=True).config()).color_bias

@@ -23,6 +23,7 @@ and values must be physically sensible:
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -75,8 +76,9 @@ class NoiseProfile:
     tukey_lambdas : tuple of float
         Observed Tukey-lambda shapes; one is drawn uniformly per sample (0 is the logistic).
     color_bias_dn : tuple of tuple of float
-        Per-K-bin mean offsets in DN, columns R, G, B, G (ELD's release). Stored for reference;
-        not applied by :class:`~daynight_aug.ImagingNoise`.
+        Per-K-bin mean dark offsets in DN, columns the Bayer sites (0, 0), (0, 1), (1, 1), (1, 0)
+        (R, G, B, G for RGGB; ELD's release). Row ``i`` of ``n`` belongs to the gain
+        ``K_min (K_max / K_min)**(i / (n - 1))``; applied by ``ImagingNoise(color_bias=True)``.
     bit_depth : int
         Raw bit depth; ``white_level = 2**bit_depth - 1``.
     profile : str
@@ -174,6 +176,31 @@ class ProfileTable:
 
     def __len__(self) -> int:
         return len(self.profiles)
+
+    @functools.cached_property
+    def _color_bias(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(rows (P, R, 4) DN, row counts (P,), log gain ranges (P, 2))``; no rows: one of zeros."""
+        for p in self.profiles:
+            if any(len(row) != 4 for row in p.color_bias_dn):
+                raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {sorted({len(r) for r in p.color_bias_dn})} values, expected 4 (one per Bayer site)")
+        longest = max(1, *(len(p.color_bias_dn) for p in self.profiles))
+        rows = torch.zeros((len(self.profiles), longest, 4), dtype=torch.float64)
+        for i, p in enumerate(self.profiles):
+            if p.color_bias_dn:
+                rows[i, : len(p.color_bias_dn)] = torch.tensor(p.color_bias_dn, dtype=torch.float64)
+        counts = torch.tensor([max(1, len(p.color_bias_dn)) for p in self.profiles])
+        log_range = torch.log(torch.tensor([p.gain_range for p in self.profiles], dtype=torch.float64))
+        return rows, counts, log_range
+
+    def color_bias(self, camera_index: torch.Tensor, gain: torch.Tensor) -> torch.Tensor:
+        """ELD's colour bias at gains ``gain`` (DN/e-, ``(B,)``): ``(B, 4)`` DN, sites as in
+        :attr:`NoiseProfile.color_bias_dn`, from the row whose gain is nearest in ``log K``
+        (rows evenly spaced in ``log K`` over ``gain_range``); zeros for a profile without rows."""
+        rows, counts, log_range = self._color_bias
+        low, high = log_range[camera_index].unbind(-1)
+        position = (torch.log(gain.double()) - low) / (high - low) * (counts[camera_index] - 1)
+        slot = torch.minimum(torch.clamp(torch.round(position), min=0).long(), counts[camera_index] - 1)
+        return rows[camera_index, slot].float()
 
     def sample(self, camera_index: torch.Tensor, gain: torch.Tensor, generator=None) -> NoiseDraw:
         """Draw :class:`NoiseDraw` for cameras ``camera_index`` (``(B,)`` long) at gains ``gain``.

@@ -87,6 +87,10 @@ class ImagingNoise(RandomTransform):
     exact_poisson_below : float
         Electron count below which shot noise is exact Poisson (see ``functional.poisson``), in
         ``(0, 256]`` (``functional.noise.MAX_EXACT_POISSON_BELOW``).
+    color_bias : bool
+        Add ELD's per-K colour bias (the camera's mean dark offset per Bayer site, DN, from
+        ``NoiseProfile.color_bias_dn``) to the noisy raw before quantisation; off in the paper.
+        RGB raw gets R, the mean of the two G sites, and B (see ``docs/cameras.md``).
     rng_device : str, optional
         Where the noise's random numbers are drawn: None (default) on the image's device (fast
         on GPU; CPU and CUDA then give different, statistically identical noise for the same
@@ -105,6 +109,7 @@ class ImagingNoise(RandomTransform):
         isp: str = "gamma",
         exact_poisson_below: float = fn.EXACT_POISSON_BELOW,
         rng_device: str | None = None,
+        color_bias: bool = False,
     ):
         self.gain_range = check_range(gain_range, "gain_range")
         self.ratio_range = check_range(ratio_range, "ratio_range")
@@ -127,6 +132,7 @@ class ImagingNoise(RandomTransform):
         self.bit_depth, self.isp = bit_depth, isp
         self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
         self.rng_device = None if rng_device is None else str(torch.device(rng_device))
+        self.color_bias = bool(color_bias)
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -201,6 +207,8 @@ class ImagingNoise(RandomTransform):
             noisy = noisy + fn._read_noise(raw_dn, params.tukey_scale, params.tukey_lambda, generators)
         if self.row:
             noisy = noisy + fn._row_noise(raw_dn, params.row_scale, generators)
+        if self.color_bias:  # ELD's colour bias: a DN offset per Bayer site, before the ADC
+            noisy = noisy + _color_bias_dn(self.profiles.color_bias(params.camera_index, params.gain), noisy)
         if self.quantize:
             noisy = fn.quantize(noisy)
         return noisy
@@ -227,13 +235,14 @@ class ImagingNoise(RandomTransform):
             "isp": self.isp,
             "exact_poisson_below": self.exact_poisson_below,
             "rng_device": self.rng_device,
+            "color_bias": self.color_bias,
         }
 
     def __repr__(self) -> str:
         return (
             f"ImagingNoise(gain_range={self.gain_range}, ratio_range={self.ratio_range}, "
             f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
-            f"bit_depth={self.bit_depth}, isp={self.isp!r})"
+            f"bit_depth={self.bit_depth}, isp={self.isp!r}, color_bias={self.color_bias})"
         )
 
 
@@ -245,3 +254,17 @@ def _camera_list(cameras) -> list:
     if isinstance(cameras, (str, bytes, dict)) or not hasattr(cameras, "__iter__"):
         return [cameras]
     return list(cameras)
+
+
+def _color_bias_dn(bias: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """Colour bias ``(B, 4)`` (DN at Bayer sites (0, 0), (0, 1), (1, 1), (1, 0)) laid out like the
+    raw ``like``: a full mosaic ``(B, 1, H, W)`` (sites tiled), the packed R, Gr, Gb, B mosaic
+    ``(B, 4, h, w)``, or RGB ``(B, 3, H, W)`` (R, mean of the two G, B); broadcastable to ``like``."""
+    bias = bias.to(like.device, like.dtype)
+    b, channels, height, width = like.shape
+    if channels == 1:
+        tile = bias[:, [0, 1, 3, 2]].reshape(b, 1, 2, 2)
+        return tile.repeat(1, 1, (height + 1) // 2, (width + 1) // 2)[..., :height, :width]
+    if channels == 4:
+        return bias[:, [0, 1, 3, 2]].reshape(b, 4, 1, 1)
+    return torch.stack([bias[:, 0], (bias[:, 1] + bias[:, 3]) / 2, bias[:, 2]], dim=1).reshape(b, 3, 1, 1)
