@@ -16,13 +16,25 @@ import dataclasses
 import functools
 import math
 
+import cv2
 import numpy as np
 import pytest
 import torch
 from scipy import stats
 
 from daynight_aug import ImagingNoise
-from daynight_aug.cameras import calibrate_isos, calibrate_profile, get_camera, load_profile, profile_from_isos, save_profile
+from daynight_aug import raw as raw_module
+from daynight_aug.cameras import (
+    calibrate_isos,
+    calibrate_profile,
+    frames_by_iso,
+    get_camera,
+    load_profile,
+    profile_from_isos,
+    save_profile,
+)
+from daynight_aug.cli import main
+from daynight_aug.raw import RawFrame, write_dng
 
 BIT_DEPTH = 14
 WHITE = 2**BIT_DEPTH - 1
@@ -230,3 +242,50 @@ def test_color_bias_layouts_for_eld_cameras_rgb_and_packed_mosaics():
         assert packed.tolist() == pytest.approx([row[0], row[1], row[3], row[2]], abs=1e-6)
     assert ImagingNoise(color_bias=True).config()["color_bias"] is True
     assert ImagingNoise(**ImagingNoise(color_bias=True).config()).color_bias
+
+
+def write_camera_folders(root, isos=(400, 1600, 6400), size=48):
+    """DARK/ISO<N>/*.dng and FLAT/ISO<N>/*.dng of the simulated Gaussian camera (black level 512)."""
+    rng = np.random.default_rng(8)
+    for iso in isos:
+        dark, flats = simulate(iso, "gaussian", rng)
+        for kind, frames in (("dark", dark[:4]), ("flat", np.concatenate(flats))):
+            folder = root / kind / f"ISO{iso}"
+            folder.mkdir(parents=True)
+            for k, bayer in enumerate(frames):
+                write_dng(folder / f"{k:04d}.dng", RawFrame(bayer[:size, :size], white_level=WHITE - 512.0), black_level=512)
+    return root / "dark", root / "flat"
+
+
+def test_cli_calibrate_reads_dngs_by_iso_folder_and_writes_profile_and_plots(tmp_path, capsys):
+    dark, flat = write_camera_folders(tmp_path)
+    out = tmp_path / "profiles" / "my_camera.toml"
+    out.parent.mkdir()
+    assert main(["calibrate", "--dark", str(dark), "--flat", str(flat), "-o", str(out), "--no-progress"]) == 0
+    profile = load_profile(out)
+    assert profile.name == "my_camera" and profile.bit_depth == 14  # white level 16383 - 512 -> 14 bits
+    # 48 x 48 flats: SE(K)/K is about 1.6 %; 8 % is 5 SE
+    assert profile.gain_range == pytest.approx((0.25, 4.0), rel=0.08)
+    # 4 dark frames of 48 x 48, n = 9,216: SE of sigma 0.7 %, of log sigma's slope < 0.01
+    assert profile.gaussian_read.slope == pytest.approx(READ_SLOPE, abs=0.05)
+    for name in ("my_camera_photon_transfer.png", "my_camera_ppcc.png"):
+        image = cv2.imread(str(out.parent / name))
+        assert image.shape == (480, 640, 3) and (image < 128).any(axis=2).mean() > 0.01  # something drawn
+    assert "my_camera_ppcc.png" in capsys.readouterr().out
+    ImagingNoise(cameras=[str(out)])  # the written file drives the transform
+
+
+def test_cli_calibrate_iso_from_metadata_and_errors_name_the_file(tmp_path, capsys, monkeypatch):
+    dark, flat = write_camera_folders(tmp_path, isos=(400, 1600))
+    stray = flat / "extra.dng"
+    write_dng(stray, RawFrame(np.zeros((48, 48)), white_level=WHITE - 512.0), black_level=512)
+    assert main(["calibrate", "--dark", str(dark), "--flat", str(flat), "-o", str(tmp_path / "c.toml"), "--no-progress"]) == 2
+    assert f"{stray}: no ISO in the file's metadata or in an ISO<N> folder name" in capsys.readouterr().err
+    stray.unlink()
+    # metadata wins over the folder name: a reader reporting ISO 3200 for every file merges the folders
+    real_read = raw_module.read_raw
+    monkeypatch.setattr(raw_module, "read_raw", lambda path: dataclasses.replace(real_read(path), iso=3200.0))
+    frames, depth = frames_by_iso(dark)
+    assert list(frames) == [3200.0] and frames[3200.0].shape == (8, 48, 48) and depth == 14
+    assert main(["calibrate", "--dark", str(tmp_path / "none"), "--flat", str(flat), "-o", str(tmp_path / "c.toml")]) == 2
+    assert "none: expected a folder of raw files" in capsys.readouterr().err

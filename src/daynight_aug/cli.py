@@ -1,4 +1,4 @@
-"""Command line: ``daynight-aug demo`` and ``daynight-aug render``."""
+"""Command line: ``daynight-aug demo``, ``daynight-aug render`` and ``daynight-aug calibrate``."""
 
 from __future__ import annotations
 
@@ -77,6 +77,42 @@ def _render(args) -> int:
     return summary.exit_code
 
 
+def _calibrate(args) -> int:
+    from tqdm import tqdm
+
+    from .cameras import calibrate_isos, frames_by_iso, profile_from_isos, save_profile, write_plots
+
+    if args.out.suffix.lower() not in (".toml", ".json"):
+        raise ValueError(f"-o: expected a .toml or .json profile path, got {str(args.out)!r}")
+    frames, depths = {}, []
+    for kind, folder in (("dark", args.dark), ("flat", args.flat)):
+        with tqdm(desc=f"reading {kind} frames", unit="file", disable=args.no_progress) as bar:
+            frames[kind], depth = frames_by_iso(folder, progress=lambda _: bar.update())
+        depths.append(depth)
+    odd = sorted(iso for iso, stack in frames["flat"].items() if len(stack) % 2)
+    if odd:
+        raise ValueError(f"--flat: expected pairs (an even number of files) per ISO, got an odd number at ISO {odd}")
+    flats = {iso: list(stack.reshape(-1, 2, *stack.shape[1:])) for iso, stack in frames["flat"].items()}
+    bit_depth = args.bit_depth or max(depths)
+    with tqdm(total=len(frames["dark"]), desc="calibrating", unit="ISO", disable=args.no_progress) as bar:
+        isos = calibrate_isos(frames["dark"], flats, bit_depth, progress=lambda _: bar.update())
+    profile = profile_from_isos(isos, bit_depth, args.name or args.out.stem)
+    path = save_profile(profile, args.out)
+    plots = write_plots(isos, args.out.with_suffix(""))
+    gains = ", ".join(f"ISO {r.iso:g}: K={r.gain:.3g}" for r in isos)
+    print(f"daynight-aug calibrate: wrote {path} ({bit_depth}-bit; {gains}) and {', '.join(plots)}")
+    return 0
+
+
+CALIBRATE_EPILOG = """\
+DARK holds bias frames (lens capped, shortest exposure), at least two per ISO; FLAT holds flat-field
+pairs (two frames per exposure, several exposures up to 70 % of saturation) per ISO, paired in
+sorted file-name order. The ISO of a file comes from its metadata, else from a folder named
+ISO<N> (e.g. DARK/ISO800/0001.dng). Writes the profile (load it with
+daynight_aug.cameras.load_profile or pass the path to ImagingNoise(cameras=...)) and beside it
+<name>_photon_transfer.png and <name>_ppcc.png. See docs/cameras.md."""
+
+
 RENDER_EPILOG = """\
 outputs: OUTPUT_DIR/<relative path of each input> (same name, extension and format: 8/16-bit,
   float TIFF, grey and alpha are kept; palette PNGs come out truecolour), plus
@@ -129,6 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")
     render.add_argument("--no-progress", action="store_true", help="no progress bar")
     render.set_defaults(func=_render)
+
+    calibrate = sub.add_parser(
+        "calibrate", help="calibrate your camera's noise profile from dark and flat-field raw files",
+        description="Measure a noise profile (ELD's procedure) from raw dark frames and flat-field pairs.",
+        epilog=CALIBRATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    calibrate.add_argument("--dark", type=Path, required=True, metavar="DIR", help="folder of dark (bias) raw files")
+    calibrate.add_argument("--flat", type=Path, required=True, metavar="DIR", help="folder of flat-field raw file pairs")
+    calibrate.add_argument("-o", "--out", type=Path, required=True, metavar="PROFILE", help="profile to write, .toml or .json")
+    calibrate.add_argument("--name", help="camera name stored in the profile (default: the profile's file name)")
+    calibrate.add_argument("--bit-depth", type=int, help="raw bit depth (default: the smallest holding the files' white level)")
+    calibrate.add_argument("--no-progress", action="store_true", help="no progress bar")
+    calibrate.set_defaults(func=_calibrate)
     return parser
 
 

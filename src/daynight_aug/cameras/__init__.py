@@ -18,7 +18,15 @@ import json
 import os
 from importlib import resources
 
-from .calibrate import IsoCalibration, calibrate_isos, calibrate_profile, profile_from_isos, save_profile
+from .calibrate import (
+    IsoCalibration,
+    calibrate_isos,
+    calibrate_profile,
+    frames_by_iso,
+    profile_from_isos,
+    save_profile,
+    write_plots,
+)
 from .profile import TUKEY_LAMBDA_RANGE, LogLinearFit, NoiseDraw, NoiseProfile, ProfileTable, load_profile
 
 __all__ = [
@@ -30,12 +38,14 @@ __all__ = [
     "TUKEY_LAMBDA_RANGE",
     "calibrate_isos",
     "calibrate_profile",
+    "frames_by_iso",
     "get_camera",
     "list_cameras",
     "load_profile",
     "profile_from_isos",
     "resolve_camera",
     "save_profile",
+    "write_plots",
 ]
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -38,7 +39,18 @@ from scipy import stats
 
 from .profile import TUKEY_LAMBDA_RANGE, NoiseProfile
 
-__all__ = ["IsoCalibration", "calibrate_isos", "calibrate_profile", "profile_from_isos", "save_profile"]
+__all__ = [
+    "IsoCalibration",
+    "RAW_SUFFIXES",
+    "calibrate_isos",
+    "calibrate_profile",
+    "frames_by_iso",
+    "profile_from_isos",
+    "save_profile",
+    "write_plots",
+]
+
+RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2", ".raf", ".orf", ".rw2", ".pef", ".srw", ".raw", ".3fr", ".iiq")
 
 # EMVA 1288 Sec. 6.4: the gain is fitted on pairs between the dark level and 70 % of saturation.
 LINEAR_RANGE = 0.7
@@ -332,3 +344,123 @@ def _toml_value(value) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     return repr(value)  # int, or a finite float (repr round-trips exactly)
+
+
+def frames_by_iso(directory, progress=None) -> tuple[dict[float, np.ndarray], int]:
+    """Raw files under ``directory`` (recursive, sorted by path) grouped by ISO.
+
+    The ISO comes from each file's metadata, else from the nearest folder named ``ISO<N>``
+    (e.g. ``dark/ISO800/0001.dng``). Returns ``({iso: (N, H, W) DN array}, bit_depth)`` with the
+    bit depth the smallest holding the white level; ``progress`` is called once per file read.
+    """
+    from ..raw import read_raw
+
+    root = os.fspath(directory)
+    if not os.path.isdir(root):
+        raise ValueError(f"{root}: expected a folder of raw files, got no such folder")
+    paths = sorted(
+        os.path.join(folder, name) for folder, _, names in os.walk(root) for name in names if name.lower().endswith(RAW_SUFFIXES)
+    )
+    if not paths:
+        raise ValueError(f"{root}: no raw files ({', '.join(RAW_SUFFIXES)})")
+    groups, white = {}, 0.0
+    for path in paths:
+        frame = read_raw(path)
+        iso = frame.iso or _folder_iso(os.path.relpath(path, root))
+        if iso is None:
+            raise ValueError(f"{path}: no ISO in the file's metadata or in an ISO<N> folder name")
+        groups.setdefault(iso, []).append(frame.bayer_dn)
+        white = max(white, frame.white_level)
+        if progress is not None:
+            progress(path)
+    frames = {}
+    for iso, group in groups.items():
+        if not _same_shapes(group):
+            raise ValueError(f"{root}: expected raw files of one size at ISO {iso:g}, got {sorted({g.shape for g in group})}")
+        frames[iso] = np.stack(group).astype(np.float64)
+    return frames, max(1, math.ceil(math.log2(white + 1)))
+
+
+def _folder_iso(relative_path: str) -> float | None:
+    """The ISO of the innermost folder named ``ISO<N>`` (any case) in ``relative_path``, or None."""
+    for part in reversed(os.path.dirname(relative_path).split(os.sep)):
+        match = re.fullmatch(r"iso[ _-]?(\d+(?:\.\d+)?)", part, flags=re.IGNORECASE)
+        if match:
+            return float(match.group(1))
+    return None
+
+
+_PLOT_SIZE = (480, 640)  # px, (height, width)
+_MARGIN = 60  # px
+_COLOURS = ((200, 80, 20), (30, 140, 30), (20, 60, 200), (150, 40, 150), (20, 150, 170), (90, 90, 90))  # BGR
+
+
+def write_plots(isos, stem) -> tuple[str, str]:
+    """Write the photon-transfer plot and the read-noise PPCC plot of :func:`calibrate_isos`.
+
+    ``<stem>_photon_transfer.png``: temporal variance (DN^2) over mean (DN) of every flat pair per
+    ISO, with the fitted line ``var_dark + K (mu - mu_dark)``; ``<stem>_ppcc.png``: the
+    probability-plot correlation over Tukey lambda per ISO, the chosen lambda marked. Returns the
+    two paths.
+    """
+    import cv2
+
+    stem = os.fspath(stem)
+    transfer = _plot(
+        [(r.flat_means, r.flat_variances, f"ISO {r.iso:g}: K = {r.gain:.3g} DN/e-",
+          (np.array([r.dark_mean, r.flat_means.max()]), r.dark_variance + r.gain * (np.array([r.dark_mean, r.flat_means.max()]) - r.dark_mean)))
+         for r in isos],
+        "mean (DN)", "temporal variance (DN^2)", "Photon transfer (EMVA 1288)",
+    )
+    ppcc = _plot(
+        [(np.array([r.tukey_lambda]), np.array([r.ppcc.max()]), f"ISO {r.iso:g}: lambda = {r.tukey_lambda:.3f}", (r.ppcc_lambdas, r.ppcc))
+         for r in isos],
+        "Tukey lambda", "PPCC", "Read-noise probability-plot correlation",
+    )
+    paths = (f"{stem}_photon_transfer.png", f"{stem}_ppcc.png")
+    for path, image in zip(paths, (transfer, ppcc)):
+        if not cv2.imwrite(path, image):
+            raise OSError(f"{path}: could not write the plot")
+    return paths
+
+
+def _plot(series, x_label: str, y_label: str, title: str) -> np.ndarray:
+    """A BGR uint8 chart: per series, markers at ``(x, y)`` and a line through ``line`` points."""
+    import cv2
+
+    height, width = _PLOT_SIZE
+    image = np.full((height, width, 3), 255, np.uint8)
+    xs = np.concatenate([np.concatenate([x, line[0]]) for x, _, _, line in series])
+    ys = np.concatenate([np.concatenate([y, line[1]]) for _, y, _, line in series])
+    (x0, x1), (y0, y1) = _padded(xs), _padded(ys)
+
+    def to_px(x, y):
+        u = _MARGIN + (np.asarray(x) - x0) / (x1 - x0) * (width - 2 * _MARGIN)
+        v = height - _MARGIN - (np.asarray(y) - y0) / (y1 - y0) * (height - 2 * _MARGIN)
+        return np.stack([u, v], axis=-1).round().astype(np.int32)
+
+    cv2.rectangle(image, (_MARGIN, _MARGIN), (width - _MARGIN, height - _MARGIN), (0, 0, 0), 1)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for value in np.linspace(x0, x1, 5):
+        u = int(to_px(value, y0)[0])
+        cv2.putText(image, f"{value:.3g}", (u - 15, height - _MARGIN + 18), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    for value in np.linspace(y0, y1, 5):
+        v = int(to_px(x0, value)[1])
+        cv2.putText(image, f"{value:.3g}", (4, v + 4), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, title, (_MARGIN, 30), font, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, x_label, (width // 2 - 40, height - 15), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, y_label, (_MARGIN, _MARGIN - 8), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for k, (x, y, label, line) in enumerate(series):
+        colour = _COLOURS[k % len(_COLOURS)]
+        cv2.polylines(image, [to_px(*line)], False, colour, 1, cv2.LINE_AA)
+        for u, v in to_px(x, y):
+            cv2.circle(image, (int(u), int(v)), 4, colour, -1, cv2.LINE_AA)
+        cv2.putText(image, label, (_MARGIN + 10, _MARGIN + 20 + 18 * k), font, 0.45, colour, 1, cv2.LINE_AA)
+    return image
+
+
+def _padded(values: np.ndarray) -> tuple[float, float]:
+    """The range of ``values`` widened by 5 % on each side (1 for a single value)."""
+    low, high = float(np.min(values)), float(np.max(values))
+    pad = 0.05 * (high - low) or 1.0
+    return low - pad, high + pad
