@@ -1,7 +1,7 @@
 """Calibrate your own camera: a :class:`NoiseProfile` from dark (bias) frames and flat-field pairs.
 
 The procedure of ELD (Wei et al., CVPR 2020, Sec. 4 "Parameter calibration") with the system gain
-from the photon transfer method of EMVA 1288 (Release 4.0, Sec. 6). All values are in DN of the
+from the photon transfer method of EMVA 1288 (Release 4.0). All values are in DN of the
 camera's raw with the black level subtracted; ``K`` is in DN per electron. Per ISO:
 
 * **System gain** ``K``: for each flat pair ``A, B`` at one exposure, the mean
@@ -9,7 +9,7 @@ camera's raw with the black level subtracted; ``K`` is in DN per electron. Per I
   ``var = mean((A - B)**2) / 2 - (mean(A) - mean(B))**2 / 2`` (pixel-fixed patterns, PRNU and
   DSNU, cancel in ``A - B``); likewise ``mu_dark, var_dark`` from dark pairs. Then
   ``var - var_dark = K (mu - mu_dark)``, fitted through the origin by least squares over the pairs
-  below 70 % of the white level (EMVA 1288 Sec. 6.4).
+  below 70 % of the white level (EMVA 1288's linear range).
 * **Colour bias**: the mean dark value of each of the four 2x2 Bayer sites, in ELD's packing
   order ``(0, 0), (0, 1), (1, 1), (1, 0)`` (R, G, B, G for an RGGB sensor).
 * **Row noise** ``sigma_row``: dark frames minus the colour bias give row means ``r``;
@@ -18,7 +18,7 @@ camera's raw with the black level subtracted; ``K`` is in DN per electron. Per I
   ``sigma``; and the Tukey-lambda shape ``lambda`` maximising the probability-plot correlation
   (``scipy.stats.ppcc_max``) with its scale the slope of that probability plot
   (``scipy.stats.probplot``). Removing each row's mean removes ``1/W`` of the read variance (put
-  back), and integer frames carry the quantisation variance ``1/12`` DN^2 (EMVA 1288 Eq. 6;
+  back), and integer frames carry the quantisation variance ``1/12`` DN^2 (EMVA 1288;
   taken out, since ``ImagingNoise(quantize=True)`` adds it back).
 
 Across ISOs, ``log(sigma) = slope * log(K) + bias`` is fitted by least squares for the Gaussian
@@ -52,13 +52,13 @@ __all__ = [
 
 RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2", ".raf", ".orf", ".rw2", ".pef", ".srw", ".raw", ".3fr", ".iiq")
 
-# EMVA 1288 Sec. 6.4: the gain is fitted on pairs between the dark level and 70 % of saturation.
+# EMVA 1288: the gain is fitted on pairs between the dark level and 70 % of saturation.
 LINEAR_RANGE = 0.7
 # Read-noise samples given to the PPCC search: its lambda has a standard error of about
 # 1/sqrt(n) (measured: 0.0070 at n = 20,000), i.e. 0.006 here, at about 0.2 s per ISO.
 PPCC_SAMPLES = 32768
 PPCC_PLOT_LAMBDAS = 21
-QUANTISATION_VARIANCE = 1.0 / 12.0  # DN^2, EMVA 1288 Eq. 6
+QUANTISATION_VARIANCE = 1.0 / 12.0  # DN^2, a uniform rounding error of one DN step
 SITE_ORDER = ((0, 0), (0, 1), (1, 1), (1, 0))  # ELD's packing of the 2x2 Bayer sites
 
 
