@@ -289,3 +289,22 @@ def test_cli_calibrate_iso_from_metadata_and_errors_name_the_file(tmp_path, caps
     assert list(frames) == [3200.0] and frames[3200.0].shape == (8, 48, 48) and depth == 14
     assert main(["calibrate", "--dark", str(tmp_path / "none"), "--flat", str(flat), "-o", str(tmp_path / "c.toml")]) == 2
     assert "none: expected a folder of raw files" in capsys.readouterr().err
+
+
+def test_calibrate_profile_takes_raw_file_paths_per_iso(tmp_path):
+    dark_dir, flat_dir = write_camera_folders(tmp_path, isos=(400, 1600))
+    dark = {iso: sorted((dark_dir / f"ISO{iso}").iterdir()) for iso in (400, 1600)}
+    flats = {iso: sorted((flat_dir / f"ISO{iso}").iterdir()) for iso in (400, 1600)}
+    from_paths = calibrate_profile(dark, flats, BIT_DEPTH, "paths")
+    frames = {kind: frames_by_iso(folder)[0] for kind, folder in (("dark", dark_dir), ("flat", flat_dir))}
+    pairs = {iso: list(stack.reshape(-1, 2, 48, 48)) for iso, stack in frames["flat"].items()}
+    assert from_paths == calibrate_profile(frames["dark"], pairs, BIT_DEPTH, "paths")  # same frames, same profile
+    with pytest.raises(ValueError, match=r"flats\[400\]: expected an even number of flat files"):
+        calibrate_profile(dark, {**flats, 400: flats[400][:-1]}, BIT_DEPTH, "x")
+
+
+def test_color_bias_refuses_rows_that_are_not_four_sites():
+    profile = dataclasses.replace(get_camera("SonyA7S2"), color_bias_dn=((1.0, 2.0, 3.0),))
+    with pytest.raises(ValueError, match="colour-bias rows of \\[3\\] values, expected 4"):
+        ImagingNoise(cameras=[profile], color_bias=True)
+    ImagingNoise(cameras=[profile])  # unused rows are not refused

@@ -75,7 +75,10 @@ def read_raw(path) -> RawFrame:
         with rawpy.imread(path) as raw:
             pattern = raw.raw_pattern
             if pattern is None or pattern.shape != (2, 2) or raw.num_colors < 3:
-                raise ValueError(f"{path}: expected a 2x2 Bayer CFA sensor, got raw type {raw.raw_type.name} (X-Trans, Foveon and linear raws are not supported)")
+                raise ValueError(
+                    f"{path}: expected a 2x2 Bayer CFA sensor, got raw type {raw.raw_type.name} "
+                    "(X-Trans, Foveon and linear raws are not supported)"
+                )
             colours = raw.color_desc.decode("ascii")
             black = np.asarray(raw.black_level_per_channel, dtype=np.float32)
             bayer_dn = raw.raw_image_visible.astype(np.float32) - black[raw.raw_colors_visible]

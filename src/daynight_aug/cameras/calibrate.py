@@ -50,7 +50,10 @@ __all__ = [
     "write_plots",
 ]
 
-RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2", ".raf", ".orf", ".rw2", ".pef", ".srw", ".raw", ".3fr", ".iiq")
+RAW_SUFFIXES = (
+    ".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
+    ".raf", ".orf", ".rw2", ".pef", ".srw", ".raw", ".3fr", ".iiq",
+)
 
 # EMVA 1288: the gain is fitted on pairs between the dark level and 70 % of saturation.
 LINEAR_RANGE = 0.7
@@ -283,7 +286,8 @@ def _flat_pairs(value, size: tuple[int, int], where: str) -> np.ndarray:
     else:
         raise TypeError(f"{where}: expected a list of (2, H, W) flat pairs or raw file paths, got {type(value).__name__}")
     if pairs.ndim != 4 or pairs.shape[1] != 2 or pairs.shape[2:] != tuple(size):
-        raise ValueError(f"{where}: expected flat pairs of shape (P, 2, {size[0]}, {size[1]}) like the dark frames, got {pairs.shape}")
+        expected = f"(P, 2, {size[0]}, {size[1]})"
+        raise ValueError(f"{where}: expected flat pairs of shape {expected} like the dark frames, got {pairs.shape}")
     return pairs
 
 
@@ -359,7 +363,10 @@ def frames_by_iso(directory, progress=None) -> tuple[dict[float, np.ndarray], in
     if not os.path.isdir(root):
         raise ValueError(f"{root}: expected a folder of raw files, got no such folder")
     paths = sorted(
-        os.path.join(folder, name) for folder, _, names in os.walk(root) for name in names if name.lower().endswith(RAW_SUFFIXES)
+        os.path.join(folder, name)
+        for folder, _, names in os.walk(root)
+        for name in names
+        if name.lower().endswith(RAW_SUFFIXES)
     )
     if not paths:
         raise ValueError(f"{root}: no raw files ({', '.join(RAW_SUFFIXES)})")
@@ -406,17 +413,15 @@ def write_plots(isos, stem) -> tuple[str, str]:
     import cv2
 
     stem = os.fspath(stem)
-    transfer = _plot(
-        [(r.flat_means, r.flat_variances, f"ISO {r.iso:g}: K = {r.gain:.3g} DN/e-",
-          (np.array([r.dark_mean, r.flat_means.max()]), r.dark_variance + r.gain * (np.array([r.dark_mean, r.flat_means.max()]) - r.dark_mean)))
-         for r in isos],
-        "mean (DN)", "temporal variance (DN^2)", "Photon transfer (EMVA 1288)",
-    )
-    ppcc = _plot(
-        [(np.array([r.tukey_lambda]), np.array([r.ppcc.max()]), f"ISO {r.iso:g}: lambda = {r.tukey_lambda:.3f}", (r.ppcc_lambdas, r.ppcc))
-         for r in isos],
-        "Tukey lambda", "PPCC", "Read-noise probability-plot correlation",
-    )
+    transfer, ppcc = [], []
+    for r in isos:
+        ends = np.array([r.dark_mean, r.flat_means.max()])
+        fitted = (ends, r.dark_variance + r.gain * (ends - r.dark_mean))
+        transfer.append((r.flat_means, r.flat_variances, f"ISO {r.iso:g}: K = {r.gain:.3g} DN/e-", fitted))
+        chosen = (np.array([r.tukey_lambda]), np.array([r.ppcc.max()]))
+        ppcc.append((*chosen, f"ISO {r.iso:g}: lambda = {r.tukey_lambda:.3f}", (r.ppcc_lambdas, r.ppcc)))
+    transfer = _plot(transfer, "mean (DN)", "temporal variance (DN^2)", "Photon transfer (EMVA 1288)")
+    ppcc = _plot(ppcc, "Tukey lambda", "PPCC", "Read-noise probability-plot correlation")
     paths = (f"{stem}_photon_transfer.png", f"{stem}_ppcc.png")
     for path, image in zip(paths, (transfer, ppcc)):
         if not cv2.imwrite(path, image):

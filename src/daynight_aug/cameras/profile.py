@@ -178,11 +178,14 @@ class ProfileTable:
         return len(self.profiles)
 
     @functools.cached_property
-    def _color_bias(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(rows (P, R, 4) DN, row counts (P,), log gain ranges (P, 2))``; no rows: one of zeros."""
+    def color_bias_table(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(rows (P, R, 4) DN, row counts (P,), log gain ranges (P, 2))``; no rows: one of zeros.
+
+        Built (and the rows checked: 4 values each) on first use."""
         for p in self.profiles:
             if any(len(row) != 4 for row in p.color_bias_dn):
-                raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {sorted({len(r) for r in p.color_bias_dn})} values, expected 4 (one per Bayer site)")
+                lengths = sorted({len(r) for r in p.color_bias_dn})
+                raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {lengths} values, expected 4 (one per site)")
         longest = max(1, *(len(p.color_bias_dn) for p in self.profiles))
         rows = torch.zeros((len(self.profiles), longest, 4), dtype=torch.float64)
         for i, p in enumerate(self.profiles):
@@ -196,7 +199,7 @@ class ProfileTable:
         """ELD's colour bias at gains ``gain`` (DN/e-, ``(B,)``): ``(B, 4)`` DN, sites as in
         :attr:`NoiseProfile.color_bias_dn`, from the row whose gain is nearest in ``log K``
         (rows evenly spaced in ``log K`` over ``gain_range``); zeros for a profile without rows."""
-        rows, counts, log_range = self._color_bias
+        rows, counts, log_range = self.color_bias_table
         low, high = log_range[camera_index].unbind(-1)
         position = (torch.log(gain.double()) - low) / (high - low) * (counts[camera_index] - 1)
         slot = torch.minimum(torch.clamp(torch.round(position), min=0).long(), counts[camera_index] - 1)

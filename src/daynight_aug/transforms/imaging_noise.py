@@ -133,6 +133,8 @@ class ImagingNoise(RandomTransform):
         self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
         self.rng_device = None if rng_device is None else str(torch.device(rng_device))
         self.color_bias = bool(color_bias)
+        if self.color_bias:
+            self.profiles.color_bias_table  # checks the profiles' colour-bias rows here, once
 
     @property
     def cameras(self) -> tuple[str, ...]:
