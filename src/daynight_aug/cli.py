@@ -65,9 +65,10 @@ def _render(args) -> int:
     elif args.flare7k:
         bank = Flare7KBank(args.flare7k)
     pipeline = DayToNight.preset(args.preset, seed=args.seed, bank=bank)
+    workers = args.workers if args.workers is not None else (0 if args.engine == "ray" else 1)  # 0: every CPU
     summary = render_folder(
         args.input_dir, args.output_dir, pipeline, depth_dir=args.depth_dir, intrinsics=intrinsics,
-        camera_height=height, workers=args.workers, progress=not args.no_progress,
+        camera_height=height, workers=workers, progress=not args.no_progress, engine=args.engine, address=args.address,
     )
     print(f"daynight-aug render: {summary} -> {args.output_dir}")
     if summary.failed:
@@ -85,7 +86,7 @@ outputs: OUTPUT_DIR/<relative path of each input> (same name, extension and form
                  "size", "source_sha256"}; daynight_aug.render.rerender(OUTPUT_DIR, path)
                  re-renders any output exactly from them
 The key index is the image's position in the sorted list of relative paths, so results do not
-depend on --workers. Re-running resumes: images whose output and params line exist are skipped.
+depend on --workers or --engine. Re-running resumes: images whose output and params line exist are skipped.
 Nothing is written outside OUTPUT_DIR: symbolic links inside it are never followed or replaced
 (such an image fails), and one render at a time may write into it.
 Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm);
@@ -122,7 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--camera-height", type=float, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
     scale.add_argument("--metric-depth", action="store_true", help="the depth maps are already in metres")
     render.add_argument("--seed", type=_seed, default=0, help="pipeline seed, 0 <= seed < 2**64 (default: %(default)s)")
-    render.add_argument("--workers", type=int, default=1, help="processes; 0: one per CPU (default: %(default)s)")
+    render.add_argument("--workers", type=int, help="processes (--engine ray: Ray actors); 0: one per CPU (of the cluster) (default: 1 local, 0 ray)")
+    render.add_argument("--engine", choices=("local", "ray"), default="local", help="local: this machine's processes; ray: Ray Data actors, same outputs (extra [ray]) (default: %(default)s)")
+    render.add_argument("--address", metavar="ADDR", help="with --engine ray: the Ray cluster to join, e.g. auto (the one `ray start` runs here); default: a new local instance")
     render.add_argument("--preset", choices=PRESETS, default="paper", help="DayToNight preset (default: %(default)s)")
     render.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")
     render.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
@@ -136,7 +139,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, TypeError, OSError) as error:
+    except (ValueError, TypeError, OSError, ImportError) as error:  # ImportError: an extra is missing
         print(f"daynight-aug: error: {error}", file=sys.stderr)
         return 2
 

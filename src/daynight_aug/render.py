@@ -6,7 +6,8 @@ Layout
 (recursively; suffixes ``.png .jpg .jpeg .bmp .tif .tiff`` in any case), sorts their relative
 POSIX paths (plain string order) and renders image ``index`` of that list with the sample key
 ``(0, index)``: its night depends on the pipeline seed and its position only, never on the number
-of workers or on which worker renders it. Each output goes to ``OUTPUT_DIR/<relative path>``
+of workers, on which worker renders it, or on the engine (this machine's processes, or Ray Data
+actors with ``engine="ray"``: :mod:`daynight_aug.integrations.ray`). Each output goes to ``OUTPUT_DIR/<relative path>``
 (same folders, file name and extension; JPEG at OpenCV's default quality 95), written atomically
 by :func:`daynight_aug.io.save_image`.
 
@@ -452,6 +453,8 @@ def render_folder(
     workers: int = 1,
     progress: bool = True,
     log=None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> RenderSummary:
     """Render a night copy of every image under ``input_dir`` into ``output_dir``.
 
@@ -467,11 +470,18 @@ def render_folder(
     camera_height : float or None
         Metres, to make up-to-scale depth metric; None: the depth is metric.
     workers : int
-        Processes (1: render in this process; 0: one per CPU). Outputs do not depend on it.
+        Processes (1: render in this process; 0: one per CPU). With ``engine="ray"``: Ray actors
+        (0: one per CPU of the cluster). Outputs do not depend on it.
     progress : bool
-        tqdm bar (images, rate, ETA) on stderr.
+        Progress on stderr: a tqdm bar (images, rate, ETA), or Ray Data's own progress bars.
     log : file, optional
         Where failures are reported, one line each (default ``sys.stderr``).
+    engine : {"local", "ray"}
+        ``"local"``: this machine's processes; ``"ray"``: Ray Data actors
+        (:mod:`daynight_aug.integrations.ray`, extra ``[ray]``). Same files, byte for byte.
+    address : str, optional
+        With ``engine="ray"``, the cluster to join (``"auto"``: the one ``ray start`` runs
+        here); None: an already initialised Ray, or a new local instance.
 
     Returns a :class:`RenderSummary`; bad images are reported, counted and skipped.
     """
@@ -494,8 +504,14 @@ def render_folder(
         camera_height = None if camera_height is None else float(camera_height)
     elif intrinsics is not None:
         raise ValueError("intrinsics: only used with a depth folder (--depth-dir)")
-    workers = (os.cpu_count() or 1) if workers == 0 else int(workers)
-    if workers < 1:
+    if engine not in ("local", "ray"):
+        raise ValueError(f"engine: expected 'local' or 'ray', got {engine!r}")
+    if address is not None and engine != "ray":
+        raise ValueError(f"address: only used with engine='ray', got address={address!r} with engine={engine!r}")
+    if engine == "ray":
+        from .integrations import ray as ray_engine  # ImportError naming the [ray] extra
+    workers = (os.cpu_count() or 1) if workers == 0 and engine == "local" else int(workers)
+    if workers < (1 if engine == "local" else 0):
         raise ValueError(f"workers: expected >= 1 (or 0 for one per CPU), got {workers}")
 
     if not rels:  # nothing to do: leave no output folder behind
@@ -510,7 +526,10 @@ def render_folder(
                 summary.skipped += 1
             else:
                 todo.append((index, rel))
-        if todo:
+        if todo and engine == "ray":
+            take = _recorder(header, depth_dir, record, summary, lambda message: print(message, file=log))
+            ray_engine.render_todo(todo, header, input_dir, output_dir, depth_dir, take, workers, address, progress)
+        elif todo:
             _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record, summary, progress, log)
     return summary
 
@@ -559,6 +578,26 @@ def _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record
         else:
             print(message, file=log)
 
+    record_one = _recorder(header, depth_dir, record, summary, report)
+
+    def take(result: dict) -> None:
+        record_one(result)
+        bar.update(1)
+
+    with bar:
+        if workers == 1 or len(todo) == 1:
+            pipe = _build(config)
+            for index, rel in todo:
+                take(_render_one(pipe, header, *args[2:], index, rel))
+        else:
+            _render_pool(todo, args, min(workers, len(todo)), take)
+
+
+def _recorder(header: dict, depth_dir, record: int, summary: RenderSummary, report):
+    """``take(result)``, which counts one image's result (of :func:`_render_one`) in ``summary``:
+    a failure is reported through ``report(message)``, a saved image gets its line appended to
+    ``record`` (then, if it had no depth map, a warning)."""
+
     def take(result: dict) -> None:
         if "error" in result:
             summary.failed.append((result["path"], result["error"]))
@@ -570,18 +609,11 @@ def _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record
                 summary.without_depth.append(result["path"])
                 stem = Path(result["path"]).with_suffix("").as_posix()
                 report(
-                    f"daynight-aug render: warning: no depth map {stem}.npy or .png in {args[4]!r}: "
+                    f"daynight-aug render: warning: no depth map {stem}.npy or .png in {str(depth_dir)!r}: "
                     f"rendered {result['path']} without reflections"
                 )
-        bar.update(1)
 
-    with bar:
-        if workers == 1 or len(todo) == 1:
-            pipe = _build(config)
-            for index, rel in todo:
-                take(_render_one(pipe, header, *args[2:], index, rel))
-        else:
-            _render_pool(todo, args, min(workers, len(todo)), take)
+    return take
 
 
 def _render_pool(todo, args, workers: int, take) -> None:
