@@ -36,7 +36,7 @@ import numpy as np
 from . import missing
 from ..render import _build, _render_one
 
-MIN_VERSION = (2, 31)  # the first Ray release tested with NumPy 2 here; map_batches(concurrency=)
+MIN_VERSION = (2, 31)  # the lowest Ray tested here (NumPy 2); map_batches(concurrency=) needs 2.9
 
 try:
     import ray
