@@ -154,21 +154,6 @@ def test_cuda_matches_shape_dtype_and_range():
     assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_cpu_rng_gives_the_same_noise_on_cuda():
-    t = ImagingNoise(row=True, rng_device="cpu")
-    x = image()
-    p = t.sample_params(2, gen(12))
-    assert torch.allclose(t.apply(x.cuda(), p).cpu(), t.apply(x, p), atol=1e-5)
-
-
-def test_cpu_rng_device_is_the_default_result_on_cpu():
-    x = image()
-    p = ImagingNoise().sample_params(2, gen(13))
-    assert torch.equal(ImagingNoise(rng_device="cpu").apply(x, p), ImagingNoise().apply(x, p))
-    assert ImagingNoise(**ImagingNoise(rng_device="cpu").config()).rng_device == "cpu"
-
-
 @pytest.mark.parametrize(
     "bad, error, message",
     [

@@ -13,7 +13,7 @@ os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on im
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise  # noqa: E402
 from synthetic import blob_bank  # noqa: E402
-from worker_datasets import AlbumentationsNight, EveryTransform, SameImage  # noqa: E402
+from worker_datasets import AlbumentationsNight, EveryTransform, KeyedNoise, SameImage  # noqa: E402
 
 A = pytest.importorskip("albumentations")
 pytest.importorskip("torchvision")
@@ -63,6 +63,16 @@ def start_method(name):
     if name == "forkserver":
         context.set_forkserver_preload(["worker_datasets", *(m.__name__ for m in (albumentations_adapter, torchvision_adapter))])
     return context
+
+
+def test_noise_kernel_gives_the_same_nights_under_fork_and_spawn():
+    """The fused CPU kernel (compiled in this process before the fork, loaded from numba's cache
+    or compiled again after a spawn) replays every record exactly in workers."""
+    dataset = KeyedNoise(ImagingNoise(row=True, quantize=True))
+    in_process = load(dataset)
+    for context in ("fork", "spawn"):
+        in_workers = load(dataset, num_workers=2, multiprocessing_context=context)
+        assert all(torch.equal(a, b) for a, b in zip(in_workers, in_process)), context
 
 
 @pytest.mark.parametrize("context", ["spawn", "forkserver"])

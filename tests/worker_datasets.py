@@ -58,3 +58,18 @@ class AlbumentationsNight:
 
     def __call__(self, day):
         return torch.from_numpy(self.compose(image=day.permute(1, 2, 0).numpy())["image"])
+
+
+class KeyedNoise(torch.utils.data.Dataset):
+    """Item ``i``: ``ing`` on one day image with the record sampled from a generator seeded ``i``
+    (the fused CPU noise kernel on CPU)."""
+
+    def __init__(self, ing, size=4):
+        self.ing, self.size = ing, size
+
+    def __len__(self):
+        return self.size
+
+    def __getitem__(self, i):
+        day = day_image(32, 48)[None]
+        return self.ing.apply(day, self.ing.sample_params(1, torch.Generator().manual_seed(i)))[0]

@@ -1,9 +1,23 @@
-"""Explicit random generators: per-sample seeds and per-sample streams.
+"""Explicit random generators: per-sample seeds, per-sample streams and a counter-based RNG.
 
 Every random op in this library takes ``generator``: ``None`` (the global torch generator), one
 ``torch.Generator`` for the whole tensor, or a sequence of generators, one per leading index of
 the tensor. The per-sample form is what makes a batch equal its samples run one by one: sample
 ``b`` is drawn from generator ``b`` only.
+
+Counter-based uniforms (what the transforms' ``apply`` draws from): element ``i`` of stream ``s``
+of a sample with noise seed ``seed`` gets ::
+
+    key = mix64(mix64(seed) + s)                        one 64-bit key per sample and stream
+    U   = max(top24(mix64(key + (i + 1) * GAMMA)) / 2**24, 2**-25)
+
+with all arithmetic modulo ``2**64``, ``GAMMA = 0x9E3779B97F4A7C15`` (the golden-ratio Weyl
+increment) and ``mix64`` the SplitMix64 finaliser (Steele, Lea & Flood, "Fast splittable
+pseudorandom number generators", OOPSLA 2014; the variant with Stafford's "Mix13" constants).
+``U`` is a pure function of (seed, stream, element index): the same on CPU and CUDA, in any
+batch, worker or thread, with nothing to carry between calls. The torch functions below use only
+int64 tensor ops (multiplication wraps modulo ``2**64``; logical right shifts are arithmetic
+shifts masked); ``daynight_aug.functional.kernels`` computes the same bits in numba.
 """
 
 from __future__ import annotations
@@ -75,6 +89,49 @@ def uniform(shape, generator: Generators, device, dtype=torch.float32) -> torch.
 def normal(shape, generator: Generators, device, dtype=torch.float32) -> torch.Tensor:
     """Standard normal samples."""
     return _fill(torch.empty(shape, dtype=dtype, device=device), generator, "normal")
+
+
+# SplitMix64 constants as unsigned integers (the numba kernels use these) and as the int64 values
+# with the same bits (what torch's int64 arithmetic needs).
+GAMMA = 0x9E3779B97F4A7C15
+MIX_1 = 0xBF58476D1CE4E5B9
+MIX_2 = 0x94D049BB133111EB
+UNIFORM_BITS = 24  # float32 uniforms on the grid k * 2**-24, as torch.rand gives
+UNIFORM_FLOOR = 2.0**-25  # the value that replaces 0: half a grid step
+
+
+def _signed(value: int) -> int:
+    """The int64 with the bits of the unsigned 64-bit ``value``."""
+    return value - 2**64 if value >= 2**63 else value
+
+
+def _shift_right(x: torch.Tensor, bits: int) -> torch.Tensor:
+    """Logical right shift of int64 bit patterns (torch's ``>>`` is arithmetic)."""
+    return (x >> bits) & ((1 << (64 - bits)) - 1)
+
+
+def mix64(x: torch.Tensor) -> torch.Tensor:
+    """SplitMix64 finaliser of int64 bit patterns (a bijection of 64-bit words), elementwise."""
+    x = (x ^ _shift_right(x, 30)) * _signed(MIX_1)
+    x = (x ^ _shift_right(x, 27)) * _signed(MIX_2)
+    return x ^ _shift_right(x, 31)
+
+
+def stream_keys(seeds: torch.Tensor, stream: int) -> torch.Tensor:
+    """Per-sample keys ``mix64(mix64(seed) + stream)`` of counter stream ``stream``, int64 ``(B,)``."""
+    return mix64(mix64(seeds.to(torch.int64)) + stream)
+
+
+def counter_uniform(keys: torch.Tensor, count: int, device=None) -> torch.Tensor:
+    """Counter-based uniforms on (0, 1): ``(B, count)`` float32, row ``b`` from ``keys[b]``.
+
+    Element ``i`` is ``top24(mix64(key + (i + 1) * GAMMA)) * 2**-24`` with 0 moved to ``2**-25``
+    (module docstring): the grid and endpoint handling of :func:`uniform`.
+    """
+    keys = keys.to(device=device, dtype=torch.int64)
+    counters = (torch.arange(1, count + 1, device=keys.device, dtype=torch.int64) * _signed(GAMMA))
+    bits = _shift_right(mix64(keys[:, None] + counters), 64 - UNIFORM_BITS)
+    return bits.float().mul_(2.0**-UNIFORM_BITS).clamp_(min=UNIFORM_FLOOR)
 
 
 def generator_state(generator: torch.Generator) -> tuple[str, bytes]:

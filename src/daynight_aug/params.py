@@ -8,7 +8,10 @@ JSON text) exactly, and the record stores the dtypes the values do not imply.
 
 Record format (the ``"format"`` key of ``to_dict()``):
 
-* 2 (current): the fields, ``"format": 2`` and ``"dtypes"``, a dict giving the dtype name
+* 3 (current): as 2. ImagingNoise records: ``noise_seed`` keys counter-based uniforms
+  (``daynight_aug._rng``) instead of torch generator streams, so ``ImagingNoiseParams`` (and
+  records nesting one) refuse formats 1 and 2 (``oldest_format``), which would replay as other noise.
+* 2: the fields, ``"format": 2`` and ``"dtypes"``, a dict giving the dtype name
   (``"float64"``, ...) of each tensor field whose dtype differs from what its values imply
   (bools: bool, ints: int64, floats: float32; an empty tensor always has its dtype stored).
 * 1 (no ``"format"`` key, daynight-aug 0.1): the fields only; dtypes are implied by the values,
@@ -26,7 +29,7 @@ from typing import ClassVar
 
 import torch
 
-RECORD_FORMAT = 2
+RECORD_FORMAT = 3
 _META_KEYS = ("format", "dtypes")
 _DTYPES = {str(d).removeprefix("torch."): d for d in (
     torch.float16, torch.bfloat16, torch.float32, torch.float64,
@@ -42,6 +45,8 @@ class Params:
     """
 
     nested: ClassVar[dict[str, type]] = {}
+    # The oldest record format this class replays; a record type whose apply changed raises it.
+    oldest_format: ClassVar[int] = 1
 
     def __post_init__(self):
         sizes = {}
@@ -74,7 +79,7 @@ class Params:
 
     @classmethod
     def from_dict(cls, data: dict, name: str | None = None):
-        """Inverse of :meth:`to_dict`; reads format 2 and format-1 records (module docstring).
+        """Inverse of :meth:`to_dict`; reads formats 1 to 3 (module docstring), from ``oldest_format`` on.
 
         Errors name the field as ``name.field`` (``name`` defaults to the class name).
         """
@@ -82,8 +87,14 @@ class Params:
         if not isinstance(data, Mapping):
             raise TypeError(f"{name}: expected a dict from to_dict(), got {type(data).__name__}")
         version = data.get("format", 1)
-        if version not in (1, RECORD_FORMAT):
-            raise ValueError(f"{name}.format: expected record format 1 or {RECORD_FORMAT}, got {version!r}")
+        if version not in range(1, RECORD_FORMAT + 1):
+            raise ValueError(f"{name}.format: expected record format 1 to {RECORD_FORMAT}, got {version!r}")
+        if version < cls.oldest_format:
+            raise ValueError(
+                f"{name}.format: a format-{version} {cls.__name__} record would replay differently in this "
+                f"version (format {cls.oldest_format} changed what it means); expected format >= "
+                f"{cls.oldest_format}: sample a new record"
+            )
         fields = {f.name: f for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - set(fields) - set(_META_KEYS))
         if unknown:

@@ -27,10 +27,13 @@ import torch
 from scipy import stats
 
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, Interval, check_finite, check_parameter, check_tensor, check_values
-from .._rng import Generators, normal, uniform
+from .._rng import Generators, counter_uniform, normal, stream_keys, uniform
 from .color import per_sample
 
 EXACT_POISSON_BELOW = 64.0
+# Counter streams of one sample's noise (see ``counter_noise``), and the read-noise kinds.
+STREAM_SHOT, STREAM_READ, STREAM_ROW = 0, 1, 2
+READ_NONE, READ_GAUSSIAN, READ_TUKEY = 0, 1, 2
 # Largest supported ``exact_below``: its tables take 2.2 s to build and 63 MiB per process and
 # device (64: 0.5 s, 11 MiB; they grow as threshold**1.5). Above it the Gaussian regime's only
 # error, the Poisson skewness 1/sqrt(lam), is below 1/16.
@@ -155,10 +158,20 @@ def _poisson(lam: torch.Tensor, generator: Generators, exact_below: float, name:
     flat = lam.reshape(-1).float()
     _, largest = check_finite(flat, name)
     u = uniform(lam.shape, generator, flat.device).reshape(-1)
-    code_table, cdf_table = _poisson_tables(float(exact_below), flat.device)
+    return _poisson_from_uniform(flat, u, exact_below, largest >= exact_below).view(lam.shape).to(lam.dtype)
+
+
+def _poisson_from_uniform(lam: torch.Tensor, u: torch.Tensor, exact_below: float, any_gaussian: bool = True) -> torch.Tensor:
+    """Poisson samples of float32 means ``lam`` by inversion of the float32 uniforms ``u`` (both 1-D).
+
+    The sampler of :func:`poisson` given its uniforms (``functional.kernels`` runs the same
+    per element). ``any_gaussian=False`` promises that every mean is below ``exact_below`` and
+    skips the Gaussian regime; ``u`` may be overwritten.
+    """
+    code_table, cdf_table = _poisson_tables(float(exact_below), lam.device)
     width = code_table.shape[1]
-    scaled = torch.clamp(flat * (1.0 / _TABLE_LAMBDA_STEP), 0.0, exact_below / _TABLE_LAMBDA_STEP)
-    row = scaled.int()  # floor: scaled >= 0, and multiplying by 1/step = 16 is exact
+    scaled = torch.clamp(lam * (1.0 / _TABLE_LAMBDA_STEP), 0.0, exact_below / _TABLE_LAMBDA_STEP)
+    row = scaled.int()  # floor: scaled >= 0, and multiplying by 1/step = 32 is exact
     cell = (u * _TABLE_U_BINS).int().add_(row, alpha=width)
     code = code_table.view(-1).index_select(0, cell)
     out = code.float()
@@ -170,11 +183,45 @@ def _poisson(lam: torch.Tensor, generator: Generators, exact_below: float, name:
         h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
         exact = _exact_poisson_finish(h, pick(u), row_a, start, cdf_table)
         out.index_copy_(0, ambiguous, exact.float())
-    if largest >= exact_below:
-        gaussian = u.mul_(2.0).sub_(1.0).erfinv_().mul_(math.sqrt(2.0)).mul_(torch.sqrt(flat)).add_(flat)
+    if any_gaussian:
+        gaussian = _normal_quantile(u).mul_(torch.sqrt(lam)).add_(lam)
         # an arithmetic blend: torch.where with a data-dependent mask is ~4x slower on CPU
-        out.add_(gaussian.sub_(out).mul_(flat >= exact_below))
-    return out.view(lam.shape).to(lam.dtype)
+        out.add_(gaussian.sub_(out).mul_(lam >= exact_below))
+    return out
+
+
+# Giles (2010), "Approximating the erfinv function" (GPU Computing Gems Jade, ch. 10): the
+# single-precision polynomials of erfinv(x) / x in w = -log(1 - x**2), relative error < 4e-7;
+# multiplied here by sqrt(2) for the standard normal quantile, highest degree first.
+_ERFINV_CENTRAL = (2.81022636e-08, 3.43273939e-07, -3.5233877e-06, -4.39150654e-06, 0.00021858087,
+                   -0.00125372503, -0.00417768164, 0.246640727, 1.50140941)
+_ERFINV_TAIL = (-0.000200214257, 0.000100950558, 0.00134934322, -0.00367342844, 0.00573950773,
+                -0.0076224613, 0.00943887047, 1.00167406, 2.83297682)
+NORMAL_CENTRAL = tuple(c * math.sqrt(2.0) for c in _ERFINV_CENTRAL)
+NORMAL_TAIL = tuple(c * math.sqrt(2.0) for c in _ERFINV_TAIL)
+NORMAL_TAIL_FROM = 5.0  # w at which the tail polynomial takes over
+
+
+def _normal_quantile(u: torch.Tensor) -> torch.Tensor:
+    """Standard normal inverse CDF ``sqrt(2) erfinv(2u - 1)`` of float32 ``u`` in (0, 1).
+
+    Giles' polynomials (above) with ``w = -log(4 u (1 - u))``, which is ``-log(1 - x**2)``
+    for ``x = 2u - 1`` without cancelling near ``u = 0`` or 1; absolute error below 1e-6 for
+    every ``u`` on the float32 grid (tested against scipy), the same formula as the numba kernel.
+    """
+    w = torch.log(u * (1.0 - u)).mul_(-1.0).sub_(math.log(4.0))
+    central = _horner(w - 2.5, NORMAL_CENTRAL)
+    tail = _horner(torch.sqrt(w).sub_(3.0), NORMAL_TAIL)
+    x = u.mul(2.0).sub_(1.0)
+    return torch.where(w < NORMAL_TAIL_FROM, central, tail).mul_(x)
+
+
+def _horner(t: torch.Tensor, coefficients) -> torch.Tensor:
+    """The polynomial with ``coefficients`` (highest degree first) at ``t``."""
+    out = torch.full_like(t, coefficients[0])
+    for c in coefficients[1:]:
+        out.mul_(t).add_(c)
+    return out
 
 
 def shot_noise(raw_dn: torch.Tensor, gain, generator: Generators = None, exact_below: float = EXACT_POISSON_BELOW) -> torch.Tensor:
@@ -275,3 +322,73 @@ def quantize(raw_dn: torch.Tensor) -> torch.Tensor:
     NaN and Inf propagate (rounding cannot hide them), so this op does not scan its input.
     """
     return torch.round(raw_dn)
+
+
+def counter_uniforms(seeds: torch.Tensor, stream: int, like: torch.Tensor) -> torch.Tensor:
+    """Counter-based float32 uniforms of ``like``'s shape ``(B, ...)`` and device.
+
+    Element ``i`` (flat index within sample ``b``) of counter stream ``stream`` of noise seed
+    ``seeds[b]`` (:mod:`daynight_aug._rng`): independent of the batch and of the device.
+    """
+    keys = stream_keys(seeds.to(like.device), stream)
+    return counter_uniform(keys, like[0].numel()).view(like.shape)
+
+
+def counter_noise(
+    raw_dn: torch.Tensor,
+    seeds: torch.Tensor,
+    *,
+    gain=None,
+    read: int = READ_NONE,
+    read_scale=None,
+    tukey_lambda=None,
+    row_scale=None,
+    bias_dn: torch.Tensor | None = None,
+    quantize: bool = False,
+    exact_below: float = EXACT_POISSON_BELOW,
+) -> torch.Tensor:
+    """Sensor noise on raw frames in DN from counter-based uniforms (torch reference path).
+
+    ``R' = K Poisson(R / K) + N_read + N_row + bias``, then rounded if ``quantize``; the same
+    per element as ``functional.kernels.noise.noise_chain``. Trusts its (validated) inputs.
+
+    Parameters
+    ----------
+    raw_dn : torch.Tensor
+        Noise-free raw ``(B, C, H, W)`` in DN.
+    seeds : torch.Tensor
+        int64 ``(B,)`` noise seeds; stream :data:`STREAM_SHOT` gives one uniform per element for
+        the shot noise, :data:`STREAM_READ` one for the read noise, :data:`STREAM_ROW` one per
+        row ``c * H + y`` for the row noise.
+    gain : torch.Tensor, optional
+        ``K`` in DN per electron ``(B,)``; None: no shot noise.
+    read : int
+        :data:`READ_NONE`, :data:`READ_GAUSSIAN` (``read_scale * Phi^-1(U)``) or
+        :data:`READ_TUKEY` (``read_scale`` times a Tukey-lambda(``tukey_lambda``) variate).
+    read_scale, tukey_lambda, row_scale : torch.Tensor, optional
+        ``(B,)``: read-noise scale (DN), Tukey lambda, row-noise sigma (DN; None: no row noise).
+    bias_dn : torch.Tensor, optional
+        ``(B, C)`` per-channel offset in DN added before rounding (e.g. a colour bias).
+    quantize : bool
+        Round to integer DN (half to even).
+    exact_below : float
+        Exact-Poisson threshold in electrons (see :func:`poisson`).
+    """
+    noisy = raw_dn
+    if gain is not None:
+        k = per_sample(gain, raw_dn)
+        lam = (raw_dn / k).reshape(-1)
+        u = counter_uniforms(seeds, STREAM_SHOT, raw_dn).reshape(-1)
+        any_gaussian = bool(lam.max() >= exact_below) if lam.device.type == "cpu" else True
+        noisy = _poisson_from_uniform(lam, u, exact_below, any_gaussian).view(raw_dn.shape) * k
+    if read != READ_NONE:
+        u = counter_uniforms(seeds, STREAM_READ, raw_dn)
+        quantile = _normal_quantile(u) if read == READ_GAUSSIAN else _tukey_lambda_quantile(u, tukey_lambda)
+        noisy = noisy + quantile * per_sample(read_scale, raw_dn)
+    if row_scale is not None:
+        rows = raw_dn[..., :1]
+        u = counter_uniforms(seeds, STREAM_ROW, rows)
+        noisy = noisy + _normal_quantile(u).mul_(per_sample(row_scale, rows))
+    if bias_dn is not None:
+        noisy = noisy + bias_dn.reshape(*bias_dn.shape, 1, 1)
+    return torch.round(noisy) if quantize else noisy

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import torch
 
 from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_int, check_values
-from .._rng import draw_seeds, generators_from_seeds
+from .._rng import draw_seeds
 from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
+from ..functional import kernels
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
+from ..functional.kernels import noise as noise_kernel
 from ..params import Params
 from ..sampling import check_range, log_uniform, uniform
 from .base import RandomTransform, batch_size_of
@@ -31,7 +34,7 @@ class ImagingNoiseParams(Params):
     camera_index : index into the transform's ``cameras``.
     gaussian_scale, tukey_scale, row_scale : noise sigmas/scales in DN drawn from the camera fit.
     tukey_lambda : Tukey-lambda shape.
-    noise_seed : int64 seed of this sample's noise stream.
+    noise_seed : int64 seed of this sample's counter-based noise uniforms (``functional.noise.counter_noise``).
     isp : unprocessing parameters when ``isp="unprocess"``, else None.
     """
 
@@ -46,6 +49,9 @@ class ImagingNoiseParams(Params):
     isp: unprocessing.UnprocessParams | None = None
 
     nested = {"isp": unprocessing.UnprocessParams}
+    # Format 3: noise from counter-based uniforms of noise_seed. Older records seeded torch
+    # generator streams; replaying them would give other noise, so they are refused.
+    oldest_format = 3
 
 
 class ImagingNoise(RandomTransform):
@@ -88,9 +94,12 @@ class ImagingNoise(RandomTransform):
         Electron count below which shot noise is exact Poisson (see ``functional.poisson``), in
         ``(0, 256]`` (``functional.noise.MAX_EXACT_POISSON_BELOW``).
     rng_device : str, optional
-        Where the noise's random numbers are drawn: None (default) on the image's device (fast
-        on GPU; CPU and CUDA then give different, statistically identical noise for the same
-        params), or ``"cpu"`` (drawn on CPU and copied: the same noise on every device).
+        Deprecated and ignored (``DeprecationWarning``): the noise uniforms are counter-based,
+        a pure function of ``params.noise_seed`` and the element index, so the same record gives
+        the same noise on every device (to float rounding).
+
+    On CPU the whole chain runs as one fused numba kernel (``functional.kernels.noise``); on
+    CUDA, or where the kernels are unavailable, as torch ops with the same math and uniforms.
     """
 
     def __init__(
@@ -126,7 +135,13 @@ class ImagingNoise(RandomTransform):
         self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
         self.bit_depth, self.isp = bit_depth, isp
         self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
-        self.rng_device = None if rng_device is None else str(torch.device(rng_device))
+        if rng_device is not None:
+            warnings.warn(
+                "ImagingNoise: rng_device is deprecated and ignored; noise is counter-based and the "
+                "same on every device",
+                DeprecationWarning,
+                stacklevel=2,
+            )
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -177,33 +192,56 @@ class ImagingNoise(RandomTransform):
         if self.isp == "unprocess":
             linear = unprocessing.unprocess(image, params.isp)
             raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
-        else:
-            raw = gamma_isp._rgb_to_dark_raw(image, params.ratio, self.bit_depth)
-        noisy = self.add_noise(raw, params)
-        if self.isp == "unprocess":
+            noisy = self.add_noise(raw, params)
             linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
             return unprocessing.process(linear, params.isp, image.shape[-2:])
+        fused = self._fused(image, params, isp_in_kernel=True)
+        if fused is not None:
+            return fused
+        raw = gamma_isp._rgb_to_dark_raw(image, params.ratio, self.bit_depth)
+        noisy = self._torch_noise(raw, params)
         return gamma_isp._dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
 
     def add_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         """The configured noise on a raw frame in DN, shape ``(B, C, H, W)``; deterministic given params.
 
-        Each sample's noise comes from its own generator seeded by ``params.noise_seed``, drawn in
-        the fixed order shot, read, row.
+        Uniforms are counter-based, from ``params.noise_seed`` (``functional.noise.counter_noise``):
+        the same on CPU (fused kernel) and CUDA (torch ops), to float rounding.
         """
-        generators = generators_from_seeds(params.noise_seed, self.rng_device or raw_dn.device)
-        noisy = raw_dn
-        if self.noise.startswith("P"):
-            noisy = fn.shot_noise(raw_dn, params.gain, generators, self.exact_poisson_below)
+        fused = self._fused(raw_dn, params, isp_in_kernel=False)
+        return fused if fused is not None else self._torch_noise(raw_dn, params)
+
+    def _noise_terms(self, params: ImagingNoiseParams) -> dict:
+        """The keyword arguments of ``functional.noise.counter_noise`` for this configuration."""
+        read, read_scale = fn.READ_NONE, None
         if self.noise.endswith("+N") or self.noise == "N":
-            noisy = noisy + fn._read_noise(raw_dn, params.gaussian_scale, None, generators)
+            read, read_scale = fn.READ_GAUSSIAN, params.gaussian_scale
         elif self.noise.endswith("TL"):
-            noisy = noisy + fn._read_noise(raw_dn, params.tukey_scale, params.tukey_lambda, generators)
-        if self.row:
-            noisy = noisy + fn._row_noise(raw_dn, params.row_scale, generators)
-        if self.quantize:
-            noisy = fn.quantize(noisy)
-        return noisy
+            read, read_scale = fn.READ_TUKEY, params.tukey_scale
+        return {
+            "gain": params.gain if self.noise.startswith("P") else None,
+            "read": read,
+            "read_scale": read_scale,
+            "tukey_lambda": params.tukey_lambda,
+            "row_scale": params.row_scale if self.row else None,
+            "bias_dn": None,
+            "quantize": self.quantize,
+            "exact_below": self.exact_poisson_below,
+        }
+
+    def _torch_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
+        """:meth:`add_noise` as torch ops (CUDA, fallback, and the kernels' test reference)."""
+        return fn.counter_noise(raw_dn, params.noise_seed, **self._noise_terms(params))
+
+    def _fused(self, data: torch.Tensor, params: ImagingNoiseParams, isp_in_kernel: bool) -> torch.Tensor | None:
+        """The fused CPU kernel on ``data`` (an image if ``isp_in_kernel``, else raw DN); None where
+        it does not apply (not on CPU, kernels disabled or failed: see ``functional.kernels``)."""
+        if data.device.type != "cpu" or not kernels.enabled():
+            return None
+        return noise_kernel.fused_noise(
+            data, params.noise_seed, params.ratio, isp_in_kernel, self.white_level, gamma_isp.G_N,
+            **self._noise_terms(params),
+        )
 
     def config(self) -> dict:
         """JSON-safe constructor arguments; ``ImagingNoise(**config)`` rebuilds this transform.
@@ -226,7 +264,6 @@ class ImagingNoise(RandomTransform):
             "bit_depth": self.bit_depth,
             "isp": self.isp,
             "exact_poisson_below": self.exact_poisson_below,
-            "rng_device": self.rng_device,
         }
 
     def __repr__(self) -> str:

@@ -1,0 +1,224 @@
+"""Counter-based RNG and the fused CPU noise kernel: statistics, bit identity, equality with the
+torch path, fallback, threads, record formats. Tolerances from the sample size (z = 5)."""
+
+import concurrent.futures
+import math
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from scipy import special, stats
+
+from daynight_aug import DayToNight, ImagingNoise, ImagingNoiseParams, _rng
+from daynight_aug.functional import kernels
+from daynight_aug.functional import noise as fn
+from daynight_aug.functional.kernels import noise as noise_kernel
+
+numba = pytest.importorskip("numba")
+from daynight_aug.functional.kernels import rng as kernel_rng  # noqa: E402
+
+Z = 5.0
+N = 1 << 20
+
+
+def gen(seed):
+    return torch.Generator().manual_seed(seed)
+
+
+@numba.njit
+def _kernel_uniforms(key, start, count):
+    out = np.empty(count, np.float32)
+    for i in range(count):
+        out[i] = kernel_rng.uniform(key, start + i)
+    return out
+
+
+def test_torch_and_numba_uniforms_are_bit_identical():
+    seeds = torch.tensor([0, 1, 12345, 2**62 - 1, 2**63 - 1])
+    for stream in (0, 1, 2):
+        keys = _rng.stream_keys(seeds, stream)
+        torch_u = _rng.counter_uniform(keys, 70_000)
+        for b, key in enumerate(keys.numpy().view(np.uint64)):
+            assert np.array_equal(_kernel_uniforms(key, 0, 70_000), torch_u[b].numpy())
+
+
+def test_uniforms_follow_a_reference_implementation():
+    """The documented formula in plain Python integers (module docstring of _rng)."""
+    mask = 2**64 - 1
+
+    def mix(x):
+        x = (x ^ (x >> 30)) * _rng.MIX_1 & mask
+        x = (x ^ (x >> 27)) * _rng.MIX_2 & mask
+        return x ^ (x >> 31)
+
+    seed, stream = 987654321, 2
+    key = mix((mix(seed) + stream) & mask)
+    want = [max((mix((key + (i + 1) * _rng.GAMMA) & mask) >> 40) / 2**24, 2**-25) for i in range(64)]
+    got = _rng.counter_uniform(_rng.stream_keys(torch.tensor([seed]), stream), 64)[0]
+    assert got.tolist() == want
+
+
+def test_uniforms_are_uniform_on_the_open_interval():
+    u = _rng.counter_uniform(_rng.stream_keys(torch.tensor([7]), 0), N)[0].double()
+    assert u.min() > 0 and u.max() < 1
+    counts = torch.histc(u, bins=1024, min=0, max=1).numpy()
+    assert stats.chisquare(counts).pvalue > 1e-4
+    assert stats.kstest(u.numpy(), "uniform").pvalue > 1e-4
+    assert abs(u.mean().item() - 0.5) < Z * math.sqrt(1 / 12 / N)
+    # every one of the 24 bits is a fair coin
+    bits = (u * 2**24).long()
+    for bit in range(24):
+        share = ((bits >> bit) & 1).double().mean().item()
+        assert abs(share - 0.5) < Z * 0.5 / math.sqrt(N), bit
+
+
+def test_uniforms_are_independent_across_elements_streams_and_seeds():
+    """Pearson correlations of neighbours, of the three streams and of adjacent seeds are 0 to
+    within Z / sqrt(n); pairs of neighbours fill a 32x32 grid uniformly (chi-square)."""
+    seeds = torch.tensor([3, 4])
+    streams = [_rng.counter_uniform(_rng.stream_keys(seeds, s), N) for s in range(3)]
+    bound = Z / math.sqrt(N)
+
+    def corr(a, b):
+        return float(np.corrcoef(a.numpy(), b.numpy())[0, 1])
+
+    u = streams[0][0]
+    for lag in (1, 2, 768, 256 * 768):
+        assert abs(corr(u[:-lag], u[lag:])) < Z / math.sqrt(N - lag), lag
+    assert abs(corr(streams[0][0], streams[1][0])) < bound
+    assert abs(corr(streams[1][0], streams[2][0])) < bound
+    assert abs(corr(streams[0][0], streams[0][1])) < bound  # seeds 3 and 4
+    pairs = (u[0::2] * 32).long() * 32 + (u[1::2] * 32).long()
+    assert stats.chisquare(torch.bincount(pairs, minlength=1024).numpy()).pvalue > 1e-4
+
+
+def test_normal_quantile_matches_scipy_on_the_whole_float32_grid():
+    u = torch.cat([torch.tensor([2**-25]), torch.arange(1, 2**24, dtype=torch.float64).mul(2**-24)]).float()
+    z = fn._normal_quantile(u).double().numpy()
+    assert np.abs(z - special.ndtri(u.double().numpy())).max() < 1e-6
+
+
+def image(b=2, h=37, w=53, seed=0):
+    x = torch.rand(b, 3, h, w, generator=gen(seed))
+    x[0, :, :2] = 0.0  # black (exact Poisson at 0) and white (Gaussian regime) rows
+    x[-1, :, -2:] = 1.0
+    return x
+
+
+def torch_path(t, x, p, monkeypatch):
+    with monkeypatch.context() as m:
+        m.setenv(kernels.ENV_SWITCH, "0")
+        return t.apply(x, p)
+
+
+def assert_close(a, b):
+    assert (a - b).abs().max() <= 1e-4
+    assert ((a * 255).round() == (b * 255).round()).double().mean() >= 0.999
+
+
+@pytest.mark.parametrize("noise", ["P", "N", "TL", "P+N", "P+TL"])
+@pytest.mark.parametrize("row, quantize", [(False, False), (True, True)])
+def test_cpu_kernel_equals_the_torch_path(noise, row, quantize, monkeypatch):
+    t = ImagingNoise(noise=noise, row=row, quantize=quantize, ratio_range=(1.0, 300.0))
+    x = image()
+    p = t.sample_params(2, gen(1))
+    assert kernels.enabled()
+    assert_close(t.apply(x, p), torch_path(t, x, p, monkeypatch))
+
+
+def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypatch):
+    t = ImagingNoise(isp="unprocess", row=True, quantize=True)
+    x = image()
+    p = t.sample_params(2, gen(2))
+    assert_close(t.apply(x, p), torch_path(t, x, p, monkeypatch))
+    raw = torch.rand(2, 4, 9, 11, generator=gen(3)) * 80
+    terms = t._noise_terms(p) | {"bias_dn": torch.tensor([[1.5, -2.0, 0.25, 3.0], [0.0, 1.0, 2.0, 3.0]])}
+    fused = noise_kernel.fused_noise(raw, p.noise_seed, p.ratio, False, t.white_level, 1 / 2.2, **terms)
+    reference = fn.counter_noise(raw, p.noise_seed, **terms)
+    assert (fused - reference).abs().max() <= 1e-4
+    unbiased = fn.counter_noise(raw, p.noise_seed, **(terms | {"bias_dn": None, "quantize": False}))
+    biased = fn.counter_noise(raw, p.noise_seed, **(terms | {"quantize": False}))
+    assert torch.allclose(biased - unbiased, terms["bias_dn"][:, :, None, None].expand_as(raw), atol=1e-4)
+
+
+def test_kernel_is_used_on_cpu_and_the_fallback_when_numba_is_missing(monkeypatch):
+    t = ImagingNoise(row=True)
+    x = image()
+    p = t.sample_params(2, gen(4))
+    calls = []
+    real = noise_kernel.noise_chain
+    monkeypatch.setattr(noise_kernel, "noise_chain", lambda *a: calls.append(1) or real(*a))
+    fused = t.apply(x, p)
+    assert calls == [1]
+    monkeypatch.setattr(kernels, "numba", None)
+    assert not kernels.enabled()
+    assert torch.equal(t.apply(x, p), torch_path(t, x, p, monkeypatch)) and calls == [1]
+    assert_close(fused, t.apply(x, p))
+
+
+def test_a_failing_kernel_warns_once_and_falls_back(monkeypatch):
+    monkeypatch.setattr(kernels, "_failed", [])
+
+    def broken(*args):
+        raise RuntimeError("no LLVM here")
+
+    monkeypatch.setattr(noise_kernel, "noise_chain", broken)
+    t = ImagingNoise()
+    x = image()
+    p = t.sample_params(2, gen(5))
+    with pytest.warns(RuntimeWarning, match="CPU kernel broken failed .*no LLVM here.*torch path"):
+        out = t.apply(x, p)
+    assert not kernels.enabled()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert torch.equal(t.apply(x, p), out)
+    assert torch.equal(out, torch_path(t, x, p, monkeypatch))
+
+
+def test_kernel_gives_the_same_night_from_two_threads():
+    t = ImagingNoise(row=True, quantize=True)
+    x = image(b=1, h=64, w=96)
+    records = [t.sample_params(1, gen(s)) for s in range(6)]
+    alone = [t.apply(x, p) for p in records]
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        threaded = list(pool.map(lambda p: t.apply(x, p), records))
+    assert all(torch.equal(a, b) for a, b in zip(alone, threaded))
+
+
+def test_noise_does_not_depend_on_the_batch_it_is_in():
+    t = ImagingNoise(row=True)
+    x = image(b=3)
+    p = t.sample_params(3, gen(6))
+    out = t.apply(x, p)
+    assert torch.equal(t.apply(x[2:], p.select(2)), out[2:])
+    assert torch.equal(t.apply(x[[2, 0]], p.select([2, 0])), out[[2, 0]])
+
+
+def test_rng_device_is_deprecated_and_changes_nothing():
+    x = image()
+    p = ImagingNoise().sample_params(2, gen(7))
+    with pytest.warns(DeprecationWarning, match="rng_device is deprecated"):
+        old = ImagingNoise(rng_device="cpu")
+    assert torch.equal(old.apply(x, p), ImagingNoise().apply(x, p))
+    assert "rng_device" not in old.config()
+
+
+def test_records_of_the_torch_stream_format_are_refused():
+    p = ImagingNoise().sample_params(2, gen(8)).to_dict()
+    assert p["format"] == 3
+    for old in ({**p, "format": 2}, {k: v for k, v in p.items() if k not in ("format", "dtypes")}):
+        with pytest.raises(ValueError, match=r"ImagingNoiseParams.format: a format-\d ImagingNoiseParams record would replay differently"):
+            ImagingNoiseParams.from_dict(old)
+    nested = DayToNight(seed=0).sample_params(1, gen(9)).to_dict()
+    nested["ing"]["format"] = 2
+    with pytest.raises(ValueError, match="DayToNightParams.ing.format: a format-2"):
+        type(DayToNight(seed=0).sample_params(1)).from_dict(nested)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_gives_the_cpu_noise_of_a_record():
+    for t in (ImagingNoise(row=True, quantize=True), ImagingNoise(isp="unprocess")):
+        x = image()
+        p = t.sample_params(2, gen(10))
+        assert_close(t.apply(x.cuda(), p).cpu(), t.apply(x, p))
