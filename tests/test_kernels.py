@@ -222,3 +222,17 @@ def test_cuda_gives_the_cpu_noise_of_a_record():
         x = image()
         p = t.sample_params(2, gen(10))
         assert_close(t.apply(x.cuda(), p).cpu(), t.apply(x, p))
+
+
+def test_vectorised_log_and_exp_match_float64():
+    from daynight_aug.functional.kernels import fastmath
+
+    x = np.concatenate([np.logspace(-37, 38, 100_001), np.random.default_rng(0).random(100_000) + 1e-7]).astype(np.float32)
+    log = np.empty_like(x)
+    fastmath.log_(x, log)
+    reference = np.log(x.astype(np.float64))
+    assert (np.abs(log - reference) / np.maximum(np.abs(reference), 1.0)).max() < 4e-7
+    y = np.linspace(-87, 88, 200_001).astype(np.float32)
+    exp = np.empty_like(y)
+    fastmath.exp_(y, exp)
+    assert np.abs(exp / np.exp(y.astype(np.float64)) - 1).max() < 2e-7

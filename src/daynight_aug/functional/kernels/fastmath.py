@@ -1,0 +1,83 @@
+"""Branch-free float32 ``log`` and ``exp`` over arrays, which LLVM vectorises (numba's scalar
+``math.log`` / ``math.exp`` call libm once per element, 6-10x slower; numba has no SVML here).
+
+Range reduction by the float32 bit layout: ``log x = e log 2 + log1p(m - 1)`` with the mantissa
+``m`` in ``[sqrt(1/2), sqrt(2))``, and ``exp x = 2**n exp(r)`` with ``|r| <= log(2) / 2``. The
+polynomials are least-squares fits at Chebyshev nodes (degree 10 for log1p, 7 for exp), made at
+import; error below 4e-7 absolute for log (relative 1e-7 where |log x| > 1) and 2e-7 relative
+for exp (tested against float64).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import jit
+
+
+def _fit(function, low: float, high: float, degree: int) -> tuple:
+    """Float32 coefficients, highest degree first, of a least-squares fit at Chebyshev nodes."""
+    nodes = (np.cos(np.linspace(0.0, np.pi, 64 * degree)) + 1.0) / 2.0 * (high - low) + low
+    coefficients = np.polynomial.polynomial.polyfit(nodes, function(nodes), degree)
+    return tuple(np.float32(c) for c in coefficients[::-1])
+
+
+_LOG1P = _fit(np.log1p, math.sqrt(0.5) - 1.0, math.sqrt(2.0) - 1.0, 10)
+_EXP = _fit(np.exp, -math.log(2.0) / 2, math.log(2.0) / 2, 7)
+_LN2 = np.float32(math.log(2.0))
+_LN2_HI = np.float32(0.693359375)  # exact in few bits, so n * _LN2_HI is exact
+_LN2_LO = np.float32(math.log(2.0) - 0.693359375)
+_INV_LN2 = np.float32(1.0 / math.log(2.0))
+_EXP_LOW, _EXP_HIGH = np.float32(-87.0), np.float32(88.0)  # float32 normal range
+_SQRT2_MANTISSA = 0x3504F3  # mantissa bits of float32(sqrt(2)): above them m is halved
+
+
+@jit
+def log_(x, out):
+    """``out[i] = log(x[i])`` for positive, normal float32 ``x`` (1-D, contiguous).
+
+    ``out`` must be another array: in place, LLVM cannot vectorise the loop (10x slower).
+    """
+    bits = x.view(np.int32)
+    out_bits = out.view(np.int32)
+    for i in range(x.size):
+        b = bits[i]
+        upper = np.int32(1) if (b & 0x7FFFFF) > _SQRT2_MANTISSA else np.int32(0)
+        exponent = np.float32((b >> 23) - 127 + upper)
+        out_bits[i] = ((b & 0x7FFFFF) | 0x3F800000) - (upper << 23)
+        t = out[i] - np.float32(1.0)
+        p = _LOG1P[0]
+        p = p * t + _LOG1P[1]
+        p = p * t + _LOG1P[2]
+        p = p * t + _LOG1P[3]
+        p = p * t + _LOG1P[4]
+        p = p * t + _LOG1P[5]
+        p = p * t + _LOG1P[6]
+        p = p * t + _LOG1P[7]
+        p = p * t + _LOG1P[8]
+        p = p * t + _LOG1P[9]
+        p = p * t + _LOG1P[10]
+        out[i] = p + exponent * _LN2
+
+
+@jit
+def exp_(x, out):
+    """``out[i] = exp(x[i])`` for float32 ``x`` (1-D), arguments clamped to [-87, 88];
+    ``out`` must be another array (see :func:`log_`)."""
+    out_bits = out.view(np.int32)
+    for i in range(x.size):
+        v = min(max(x[i], _EXP_LOW), _EXP_HIGH)
+        n = np.float32(np.rint(v * _INV_LN2))
+        r = (v - n * _LN2_HI) - n * _LN2_LO
+        p = _EXP[0]
+        p = p * r + _EXP[1]
+        p = p * r + _EXP[2]
+        p = p * r + _EXP[3]
+        p = p * r + _EXP[4]
+        p = p * r + _EXP[5]
+        p = p * r + _EXP[6]
+        p = p * r + _EXP[7]
+        out[i] = p
+        out_bits[i] += np.int32(n) << 23
