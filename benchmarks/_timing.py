@@ -43,6 +43,37 @@ def images_per_second(fn, images_per_call: int = 1, min_seconds: float = 1.0, re
     return statistics.median(rates)
 
 
+def interleaved(fns: dict, seconds: float = 1.0, rounds: int = 7) -> dict:
+    """Median images/s of each ``fns[name]()`` (one image per call), the rows timed in turn.
+
+    Every function is called once first (warm-up: caches, tables, JIT); then ``rounds`` rounds
+    each time every row for ``seconds / rounds``, so a load change on a shared machine hits all
+    rows alike, and the ratios between rows stay fair.
+    """
+    for fn in fns.values():
+        fn()
+    rates = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            calls, start = 0, time.perf_counter()
+            while True:
+                fn()
+                calls += 1
+                elapsed = time.perf_counter() - start
+                if elapsed >= seconds / rounds:
+                    break
+            rates[name].append(calls / elapsed)
+    return {name: statistics.median(r) for name, r in rates.items()}
+
+
+def load_average() -> str:
+    """The 1-minute load average and the core count (what else ran while timing)."""
+    try:
+        return f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    except OSError:
+        return "load average unknown"
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:

@@ -1,48 +1,60 @@
-"""Throughput of ImagingNoise (P+TL) beside Albumentations' noise transforms, same run.
+"""Throughput of ImagingNoise beside Albumentations' noise transforms, interleaved in one run.
 
-    python benchmarks/bench_noise.py [--seconds 1.0]
+    python benchmarks/bench_noise.py [--seconds 1.0] [--threads 1 2]
 
-Prints images/second at 768x256 (the paper's training size) and 1242x375 (KITTI), with 1 and 2
-threads, and the ratio of each row to Albumentations ShotNoise and ISONoise. ImagingNoise runs on
-float32 (3, H, W) tensors, Albumentations on uint8 HWC arrays (what each is normally fed). The
-input is the demo photo resized to each size (noise cost depends on brightness: dark pixels take
-the exact Poisson path).
+Prints images/second at 768x256 (the paper's training size) and 1242x375 (KITTI), at 1 and 2
+threads, the ratio of each row to Albumentations ShotNoise and ISONoise, and the load average
+(the machine may be shared). Rows are timed in turn (``_timing.interleaved``) after a warm-up call
+each (tables, numba JIT). ImagingNoise runs on float32 (3, H, W) tensors, Albumentations on uint8
+HWC arrays (what each is normally fed); "torch path" is the same ImagingNoise with the fused CPU
+kernel switched off (``DAYNIGHT_AUG_KERNELS=0``). The input is the demo photo resized to each size
+(noise cost depends on brightness: dark pixels take the exact Poisson path).
 """
 
 from __future__ import annotations
 
+import os
 
 import torch
 
-from _timing import demo_inputs, images_per_second, print_table, set_threads, start
+from _timing import demo_inputs, interleaved, load_average, print_table, set_threads, start
 
 from daynight_aug import ImagingNoise
+from daynight_aug.functional import kernels
 
 SIZES = [(256, 768), (375, 1242)]
+TARGETS = "targets (issue 9): P+TL >= 3x ShotNoise and >= 1x ISONoise"
+
+
+def torch_path(transform, image, generator):
+    os.environ[kernels.ENV_SWITCH] = "0"
+    try:
+        return transform(image, generator=generator)
+    finally:
+        os.environ.pop(kernels.ENV_SWITCH)
 
 
 def main() -> None:
-    args, A = start(__doc__.splitlines()[0])
+    args, A = start(__doc__.splitlines()[0], lambda p: p.add_argument("--threads", type=int, nargs="+", default=[1, 2]))
+    print(TARGETS)
     for h, w in SIZES:
         tensor, uint8 = demo_inputs(h, w)
-        for threads in (1, 2):
+        for threads in args.threads:
             set_threads(threads)
-            ours = {
-                "daynight_aug ImagingNoise P+TL (float32)": ImagingNoise(),
-                "daynight_aug ImagingNoise P+TL+row+quant": ImagingNoise(row=True, quantize=True),
-                "daynight_aug ImagingNoise P+TL unprocess ISP": ImagingNoise(isp="unprocess"),
-            }
-            theirs = {
-                "albumentations ShotNoise (uint8)": A.ShotNoise(p=1.0),
-                "albumentations ISONoise (uint8)": A.ISONoise(p=1.0),
-                "albumentations GaussNoise (uint8)": A.GaussNoise(p=1.0),
-            }
             g = torch.Generator().manual_seed(0)
-            rows = [(n, images_per_second(lambda t=t: t(tensor, generator=g), min_seconds=args.seconds)) for n, t in ours.items()]
-            rows += [(n, images_per_second(lambda t=t: t(image=uint8), min_seconds=args.seconds)) for n, t in theirs.items()]
-            rates = dict(rows)
+            p_tl, full, unprocess = ImagingNoise(), ImagingNoise(row=True, quantize=True), ImagingNoise(isp="unprocess")
+            shot, iso, gauss = A.ShotNoise(p=1.0), A.ISONoise(p=1.0), A.GaussNoise(p=1.0)
+            rates = interleaved({
+                "daynight_aug ImagingNoise P+TL (float32)": lambda: p_tl(tensor, generator=g),
+                "daynight_aug ImagingNoise P+TL+row+quant": lambda: full(tensor, generator=g),
+                "daynight_aug ImagingNoise P+TL unprocess ISP": lambda: unprocess(tensor, generator=g),
+                "daynight_aug ImagingNoise P+TL, torch path": lambda: torch_path(p_tl, tensor, g),
+                "albumentations ShotNoise (uint8)": lambda: shot(image=uint8),
+                "albumentations ISONoise (uint8)": lambda: iso(image=uint8),
+                "albumentations GaussNoise (uint8)": lambda: gauss(image=uint8),
+            }, args.seconds)
             reference = {"ShotNoise": rates["albumentations ShotNoise (uint8)"], "ISONoise": rates["albumentations ISONoise (uint8)"]}
-            print_table(f"{w}x{h}, {threads} thread(s)", rows, reference)
+            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), reference)
 
 
 if __name__ == "__main__":
