@@ -13,6 +13,7 @@ import operator
 import os
 from collections.abc import Mapping
 
+import numpy as np
 import torch
 
 FLOAT_DTYPES = (torch.float32, torch.float64, torch.float16, torch.bfloat16)
@@ -144,6 +145,27 @@ def _int_text(n: int) -> str:
         if k > 2**16 and k & (k - 1) == 0:
             return text
     return str(n)
+
+
+def check_bool(value, name: str) -> bool:
+    """A ``bool`` from a Python or numpy bool; anything else (``"False"``, ``1``, a tensor) raises
+    ``TypeError``, so no string or number is read as a flag by its truthiness."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected a bool (True or False), got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+def check_device(value, name: str) -> str | None:
+    """None, or a device name (``str`` or ``torch.device``) as a ``str``; ``TypeError`` for other
+    types (an int would silently mean a CUDA index), ``ValueError`` for unknown names."""
+    if value is None:
+        return None
+    if not isinstance(value, (str, torch.device)):
+        raise TypeError(f"{name}: expected None or a device name such as 'cpu' or 'cuda', got {type(value).__name__} {value!r}")
+    try:
+        return str(torch.device(value))
+    except RuntimeError as error:
+        raise ValueError(f"{name}: expected a device name such as 'cpu' or 'cuda', got {value!r} ({error})") from None
 
 
 def check_probability(value, name: str) -> float:

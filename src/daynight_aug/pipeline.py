@@ -97,8 +97,8 @@ class DayToNight:
     """
 
     def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
-        self.bpg = BrightnessPeak() if bpg is None else bpg
-        self.ing = ImagingNoise() if ing is None else ing
+        self.bpg = BrightnessPeak() if bpg is None else _stage(bpg, BrightnessPeak, "bpg")
+        self.ing = ImagingNoise() if ing is None else _stage(ing, ImagingNoise, "ing")
         self.bpg_probability = bpg_probability
         self.ing_probability = ing_probability
         self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else check_seed(seed)
@@ -313,6 +313,13 @@ def ramp_probability(step: int, start: int = 20_000, ramp_steps: int = 0, final:
     if ramp_steps <= 0:
         return float(final)
     return float(final) * min(1.0, (step - start) / ramp_steps)
+
+
+def _stage(value, kind: type, name: str):
+    """``value`` if it is a ``kind`` (or a subclass), else ``TypeError`` naming ``name``."""
+    if not isinstance(value, kind):
+        raise TypeError(f"{name}: expected a daynight_aug.{kind.__name__} or None, got {type(value).__name__}")
+    return value
 
 
 def _keys(key) -> list[tuple[int, int]]:

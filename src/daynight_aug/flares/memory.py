@@ -8,10 +8,10 @@ import torch
 
 from .base import LightSourceBank
 
-__all__ = ["TensorBank"]
+__all__ = ["TensorBank", "check_light_source"]
 
 
-def _check_item(value, name: str) -> torch.Tensor:
+def check_light_source(value, name: str) -> torch.Tensor:
     """Validate one ``(3, S, S)`` linear light-source image and return it as float32."""
     if not isinstance(value, torch.Tensor):
         raise TypeError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
@@ -59,12 +59,12 @@ class TensorBank(LightSourceBank):
                     f"got a tensor of shape {tuple(images.shape)}"
                 )
             self._check_not_empty(images.shape[0], "TensorBank", "images has N = 0")
-            _check_item(images[0], "images[0]")  # shape / dtype errors name an index
+            check_light_source(images[0], "images[0]")  # shape / dtype errors name an index
             items = _check_item_batch(images)
             self._images: list[torch.Tensor] | torch.Tensor = items
         elif isinstance(images, Sequence) and not isinstance(images, (str, bytes)):
             self._check_not_empty(len(images), "TensorBank", "images is an empty list")
-            self._images = [_check_item(x, f"images[{i}]") for i, x in enumerate(images)]
+            self._images = [check_light_source(x, f"images[{i}]") for i, x in enumerate(images)]
         else:
             raise TypeError(
                 "images: expected a (N, 3, S, S) tensor or a list of (3, S, S) tensors, "

@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import importlib
 
+import numpy as np
 import torch
 
+from .._checks import POSITIVE, check_number
 from ..pipeline import KEY_MAX, sample_seed
 
 __all__ = ["albumentations", "torchvision"]
@@ -46,6 +48,22 @@ def call_seed(seed: int, draw: int) -> int:
     """
     info = torch.utils.data.get_worker_info()
     return sample_seed(seed, KEY_MAX if info is None else info.seed % KEY_MAX, draw)
+
+
+def camera_height_option(value) -> float | None:
+    """The adapters' ``camera_height``: None (metric depth) or metres, a finite number > 0."""
+    return None if value is None else check_number(value, "camera_height", POSITIVE)
+
+
+def matrix_option(value, name: str) -> torch.Tensor:
+    """A float32 tensor from a tensor, array or nested list of numbers; ``TypeError`` naming
+    ``name`` otherwise (the callers check the shape)."""
+    if isinstance(value, torch.Tensor):
+        return value.to(torch.float32)
+    try:
+        return torch.as_tensor(np.asarray(value, dtype=np.float32))
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a camera matrix of numbers (tensor, array or nested list), got {type(value).__name__} {value!r}") from None
 
 
 def map_intrinsics(intrinsics: torch.Tensor, scale, offset) -> torch.Tensor:

@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import os
 
-from . import call_seed, crop_intrinsics, flip_intrinsics, missing, resize_intrinsics
+from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, resize_intrinsics
 
 # Albumentations checks online for a newer release when imported; this library never uses the
 # network at run time, so skip the check unless the user asked for it.
@@ -78,6 +78,7 @@ import numpy as np
 import torch
 
 from .. import pipeline as _pipeline
+from .._checks import check_bool
 
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or str(getattr(albumentations, "__version__", "2")).split(".")[0] in ("0", "1"):
     raise missing("albumentations", f"albumentations>=2.0 (found {albumentations.__version__})", "-U albumentations")
@@ -139,8 +140,8 @@ class DayToNight(ImageOnlyTransform):
             raise TypeError(f"DayToNight: unexpected keyword argument(s) {unknown}; pipeline kwargs are {list(_PIPELINE_ARGS)}")
         self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
         self.intrinsics = None if intrinsics is None else _matrix(intrinsics, "intrinsics")
-        self.camera_height = None if camera_height is None else float(camera_height)
-        self.flat_ground = bool(flat_ground)
+        self.camera_height = camera_height_option(camera_height)
+        self.flat_ground = check_bool(flat_ground, "flat_ground")
         self.depth_key = str(depth_key)
         self.intrinsics_key = str(intrinsics_key)
 
@@ -354,7 +355,7 @@ def _depth_to_tensor(depth, batch: int, size, name: str) -> torch.Tensor:
 
 
 def _matrix(value, name: str) -> torch.Tensor:
-    matrix = torch.as_tensor(np.asarray(value, dtype=np.float32))
+    matrix = matrix_option(value, name)
     if matrix.shape != (3, 3):
         raise ValueError(f"{name}: expected a (3, 3) camera matrix in pixels, got shape {tuple(matrix.shape)}")
     return matrix

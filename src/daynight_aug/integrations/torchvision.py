@@ -48,7 +48,7 @@ nights differ from those of ``num_workers=0``: for nights independent of the wor
 
 from __future__ import annotations
 
-from . import call_seed, crop_intrinsics, flip_intrinsics, missing, resize_intrinsics
+from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, resize_intrinsics
 
 try:
     import PIL.Image
@@ -61,6 +61,7 @@ except ImportError as error:
 import torch
 
 from .. import pipeline as _pipeline
+from .._checks import check_bool
 from .._rng import draw_seeds, generator_from_state, generator_state
 
 __all__ = ["DayToNight", "Depth", "Intrinsics"]
@@ -248,11 +249,11 @@ class DayToNight(v2.Transform):
     def __init__(self, pipeline=None, *, intrinsics=None, camera_height: float | None = 1.65, flat_ground: bool = False, generator: torch.Generator | None = None, **pipeline_kwargs):
         super().__init__()
         self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
-        self.intrinsics = None if intrinsics is None else torch.as_tensor(intrinsics, dtype=torch.float32)
+        self.intrinsics = None if intrinsics is None else matrix_option(intrinsics, "intrinsics")
         if self.intrinsics is not None and self.intrinsics.shape[-2:] != (3, 3):
             raise ValueError(f"intrinsics: expected a (3, 3) or (B, 3, 3) camera matrix in pixels, got shape {tuple(self.intrinsics.shape)}")
-        self.camera_height = None if camera_height is None else float(camera_height)
-        self.flat_ground = bool(flat_ground)
+        self.camera_height = camera_height_option(camera_height)
+        self.flat_ground = check_bool(flat_ground, "flat_ground")
         if generator is not None and not isinstance(generator, torch.Generator):
             raise TypeError(f"generator: expected a torch.Generator or None, got {type(generator).__name__}")
         self.generator = torch.Generator().manual_seed(self.pipeline.seed) if generator is None else generator
@@ -287,6 +288,8 @@ class DayToNight(v2.Transform):
             return {}
         first = images[0]
         batch = 1 if isinstance(first, PIL.Image.Image) or first.ndim == 3 else first.shape[0]
+        if batch == 0:
+            raise ValueError(f"image: expected a batch of at least one image, got shape {tuple(first.shape)}")
         seed = call_seed(self.pipeline.seed, int(draw_seeds(1, self.generator)[0]))
         record = self.pipeline.sample_params(batch, torch.Generator().manual_seed(seed))
         self.last_params = record

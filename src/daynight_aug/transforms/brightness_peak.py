@@ -9,7 +9,8 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
+from ..flares.memory import check_light_source
 from ..functional import flare as fn
 from ..functional import geometry, shading
 from ..functional.color import safe_pow
@@ -285,7 +286,7 @@ class BrightnessPeak(RandomTransform):
         self.light_intensity_range = check_range(light_intensity_range, "light_intensity_range")
         self.min_light_distance = check_number(min_light_distance, "min_light_distance", POSITIVE)
         self.specular_f0 = check_number(specular_f0, "specular_f0", UNIT)
-        self.rolloff = self._lighting_defaults()["rolloff"] if rolloff is None else bool(rolloff)
+        self.rolloff = self._lighting_defaults()["rolloff"] if rolloff is None else check_bool(rolloff, "rolloff")
         self.k_d, self.k_s = check_number(k_d, "k_d", NON_NEGATIVE), check_number(k_s, "k_s", NON_NEGATIVE)
         self.shininess = check_number(self._lighting_defaults()["shininess"] if shininess is None else shininess, "shininess", NON_NEGATIVE)
         self.normals = _choice(normals, ("exact", "paper"), "normals")
@@ -298,9 +299,7 @@ class BrightnessPeak(RandomTransform):
         if self.exposure_target_range[1] > 1:
             raise ValueError(f"exposure_target_range: expected mean linear luminances in (0, 1], got {exposure_target_range!r}")
         self.on_scale_failure = _choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
-        if not 0 < shading_scale <= 1:
-            raise ValueError(f"shading_scale: expected a resolution factor in (0, 1], got {shading_scale}")
-        self.shading_scale = float(shading_scale)
+        self.shading_scale = check_number(shading_scale, "shading_scale", Interval(0.0, 1.0, open_low=True))
         self._working: dict[tuple[int, str], torch.Tensor] = {}
 
     def _lighting_defaults(self) -> dict:
@@ -609,9 +608,7 @@ class BrightnessPeak(RandomTransform):
         """Bank item ``index`` at ``light_resolution`` on ``device``, and its mean luminance."""
         key = (index, str(device))
         if key not in self._working:
-            item = self.bank[index].float()
-            if item.ndim != 3 or item.shape[0] != 3 or item.shape[1] != item.shape[2]:
-                raise ValueError(f"bank[{index}]: expected a (3, S, S) light source, got {tuple(item.shape)}")
+            item = check_light_source(self.bank[index], f"bank[{index}]")
             if item.shape[-1] != self.light_resolution:
                 item = F.interpolate(item[None], size=self.light_resolution, mode="area")[0]
             item = item.to(device)

@@ -6,7 +6,7 @@ import dataclasses
 
 import torch
 
-from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_int, check_values
+from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_device, check_int, check_values
 from .._rng import draw_seeds, generators_from_seeds
 from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
@@ -116,17 +116,17 @@ class ImagingNoise(RandomTransform):
             raise ValueError(f"isp: expected one of {ISP_MODELS}, got {isp!r}")
         bit_depth = check_int(bit_depth, "bit_depth", 1, 24)
         self.white_level = gamma_isp.white_level(bit_depth)
-        profiles = [resolve_camera(c) for c in _camera_list(cameras)]
+        profiles = _profiles(cameras)
         for p in profiles:
             if p.bit_depth != bit_depth:
                 raise ValueError(
                     f"cameras: profile {p.name!r} is calibrated for {p.bit_depth}-bit raw, but bit_depth={bit_depth}"
                 )
         self.profiles = ProfileTable(profiles)
-        self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
+        self.noise, self.row, self.quantize = noise, check_bool(row, "row"), check_bool(quantize, "quantize")
         self.bit_depth, self.isp = bit_depth, isp
         self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
-        self.rng_device = None if rng_device is None else str(torch.device(rng_device))
+        self.rng_device = check_device(rng_device, "rng_device")
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -235,6 +235,17 @@ class ImagingNoise(RandomTransform):
             f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
             f"bit_depth={self.bit_depth}, isp={self.isp!r})"
         )
+
+
+def _profiles(cameras) -> list:
+    """The ``cameras`` argument resolved to profiles; errors are prefixed ``cameras[i]``."""
+    profiles = []
+    for i, camera in enumerate(_camera_list(cameras)):
+        try:
+            profiles.append(resolve_camera(camera))
+        except (TypeError, ValueError) as error:
+            raise (TypeError if isinstance(error, TypeError) else ValueError)(f"cameras[{i}]: {error}") from None
+    return profiles
 
 
 def _camera_list(cameras) -> list:
