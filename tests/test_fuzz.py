@@ -515,6 +515,7 @@ def test_fuzz_cli(data, cli_cache, capsys):
         finally:
             del os.environ["DAYNIGHT_AUG_CACHE"]
         err = capsys.readouterr().err
+        event(f"exit status {code}")
         assert code in (0, 2), (argv, code, err)
         assert "Traceback" not in err
         if code == 2:  # a usage error, or nothing could be rendered: said on stderr
