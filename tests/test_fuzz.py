@@ -157,7 +157,7 @@ def _depth(draw, batch, h, w):
         d = d * 1e-30
     elif kind == "int":
         d = d.to(torch.int64)
-    return d.to(draw(st.sampled_from([torch.float32, torch.float64])))  if d.is_floating_point() else d
+    return d.to(draw(st.sampled_from([torch.float32, torch.float64]))) if d.is_floating_point() else d
 
 
 def _intrinsics(draw, batch, h, w):
@@ -256,7 +256,7 @@ ADAPTER_VALUES = [None, 0.0, 0.5, 1.0, 2.0, -1.0, math.nan, "x", [[8.0, 0, 4], [
     library=st.sampled_from(["albumentations", "torchvision"]),
     arg=st.sampled_from(["p", "intrinsics", "camera_height", "flat_ground", "pipeline", "generator", "depth_key", "bpg_probability", "seed"]),
     value=st.sampled_from(ADAPTER_VALUES),
-    image=images(dtypes=[torch.uint8, torch.float32, torch.float64, torch.int32, torch.uint16]),
+    image=images(dtypes=[torch.uint8, torch.float32, torch.float64, torch.int32, torch.int16]),
 )
 def test_fuzz_adapters(library, arg, value, image):
     if library == "albumentations":
@@ -497,15 +497,28 @@ def test_fuzz_cli(data, cli_cache, capsys):
     with tempfile.TemporaryDirectory() as folder:
         root = Path(folder)
         _write_inputs(root / "in", draw)
-        out = draw(st.sampled_from([root / "out", root / "in" / "out", root / "in", root / "missing" / "deep"]))
-        src = draw(st.sampled_from([root / "in", root / "in", root / "nothing"]))
-        argv = ["render", str(src), str(out), "--no-progress", "--bank-count", "1", "--bank-size", "16"]
-        argv += draw(st.sampled_from([[], ["--preset", "ing_only"], ["--preset", "bpg_only"], ["--preset", "nope"]]))
-        argv += draw(st.sampled_from([[], ["--seed", "3"], ["--seed", "-1"], ["--seed", str(2**70)], ["--seed", "1.5"]]))
-        argv += draw(st.sampled_from([[], ["--workers", "1"], ["--workers", "-2"], ["--workers", "x"]]))
         intrinsics = root / "k.json"
-        intrinsics.write_text(draw(st.sampled_from(['{"fx": 8, "fy": 8, "cx": 4, "cy": 3}', "[[1, 0], [0, 1]]", "{", '{"fx": 0, "fy": 8, "cx": 4, "cy": 3}'])))
-        argv += draw(st.sampled_from([[], ["--depth-dir", str(root / "in"), "--intrinsics", str(intrinsics)], ["--intrinsics", str(intrinsics)], ["--camera-height", "nan"]]))
+        intrinsics.write_text('{"fx": 8, "fy": 8, "cx": 4, "cy": 3}')
+        src, out = root / "in", root / "out"
+        options = {"preset": ["--preset", "ing_only"], "seed": [], "workers": [], "depth": []}
+        change = draw(st.sampled_from(["none", "none", "output", "input", "preset", "seed", "workers", "depth", "depth"]))
+        if change == "output":
+            out = draw(st.sampled_from([root / "in" / "out", root / "in", root / "missing" / "deep"]))
+        elif change == "input":
+            src = root / "nothing"
+        elif change == "preset":
+            options["preset"] = draw(st.sampled_from([["--preset", "bpg_only"], ["--preset", "paper"], ["--preset", "nope"]]))
+        elif change == "seed":
+            options["seed"] = ["--seed", draw(st.sampled_from(["3", "-1", str(2**64 - 1), str(2**70), "1.5"]))]
+        elif change == "workers":
+            options["workers"] = ["--workers", draw(st.sampled_from(["2", "-2", "x"]))]
+        elif change == "depth":
+            intrinsics.write_text(draw(st.sampled_from(['{"fx": 8, "fy": 8, "cx": 4, "cy": 3}', "[[1, 0], [0, 1]]", "{", '{"fx": 0, "fy": 8, "cx": 4, "cy": 3}'])))
+            options["depth"] = draw(st.sampled_from([
+                ["--depth-dir", str(root / "in"), "--intrinsics", str(intrinsics)], ["--intrinsics", str(intrinsics)],
+                ["--depth-dir", str(root / "in"), "--intrinsics", str(intrinsics), "--camera-height", "nan"],
+            ]))
+        argv = ["render", str(src), str(out), "--no-progress", "--bank-count", "1", "--bank-size", "16", *sum(options.values(), [])]
         before = {p: p.read_bytes() for p in (root / "in").rglob("*") if p.is_file()}
         os.environ["DAYNIGHT_AUG_CACHE"] = str(cli_cache)
         try:
