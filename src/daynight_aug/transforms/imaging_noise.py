@@ -7,7 +7,7 @@ import warnings
 
 import torch
 
-from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_int, check_values
+from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_device, check_int, check_values
 from .._rng import draw_seeds
 from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
@@ -130,24 +130,25 @@ class ImagingNoise(RandomTransform):
             raise ValueError(f"isp: expected one of {ISP_MODELS}, got {isp!r}")
         bit_depth = check_int(bit_depth, "bit_depth", 1, 24)
         self.white_level = gamma_isp.white_level(bit_depth)
-        profiles = [resolve_camera(c) for c in _camera_list(cameras)]
+        profiles = _profiles(cameras)
         for p in profiles:
             if p.bit_depth != bit_depth:
                 raise ValueError(
                     f"cameras: profile {p.name!r} is calibrated for {p.bit_depth}-bit raw, but bit_depth={bit_depth}"
                 )
         self.profiles = ProfileTable(profiles)
-        self.noise, self.row, self.quantize = noise, bool(row), bool(quantize)
+        self.noise, self.row, self.quantize = noise, check_bool(row, "row"), check_bool(quantize, "quantize")
         self.bit_depth, self.isp = bit_depth, isp
         self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
         if rng_device is not None:
+            check_device(rng_device, "rng_device")
             warnings.warn(
                 "ImagingNoise: rng_device is deprecated and ignored; noise is counter-based and the "
                 "same on every device",
                 DeprecationWarning,
                 stacklevel=2,
             )
-        self.color_bias = bool(color_bias)
+        self.color_bias = check_bool(color_bias, "color_bias")
         if self.color_bias:
             self.profiles.color_bias_table  # checks the profiles' colour-bias rows here, once
 
@@ -284,6 +285,17 @@ class ImagingNoise(RandomTransform):
             f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
             f"bit_depth={self.bit_depth}, isp={self.isp!r}, color_bias={self.color_bias})"
         )
+
+
+def _profiles(cameras) -> list:
+    """The ``cameras`` argument resolved to profiles; errors are prefixed ``cameras[i]``."""
+    profiles = []
+    for i, camera in enumerate(_camera_list(cameras)):
+        try:
+            profiles.append(resolve_camera(camera))
+        except (TypeError, ValueError) as error:
+            raise (TypeError if isinstance(error, TypeError) else ValueError)(f"cameras[{i}]: {error}") from None
+    return profiles
 
 
 def _camera_list(cameras) -> list:
