@@ -570,7 +570,9 @@ def test_constructor_arguments_found_by_the_fuzzer(build, error, message):
 
 
 def test_flags_and_devices_that_are_valid_still_work():
-    assert ImagingNoise(row=np.bool_(True), rng_device=torch.device("cpu")).rng_device == "cpu"
+    assert ImagingNoise(row=np.bool_(True)).row is True
+    with pytest.warns(DeprecationWarning, match="rng_device"):  # a valid device is accepted, then ignored
+        ImagingNoise(rng_device=torch.device("cpu"))
     assert BrightnessPeak(blob_bank(), rolloff=False, shading_scale=1).shading_scale == 1.0
 
 
