@@ -1,0 +1,183 @@
+"""The training loop: Monodepth2's self-supervision with the paper's compensation.
+
+One step (``Trainer.process_batch``):
+
+1. ``DepthInputCompensation`` turns the clean target into the depth network's input (only
+   from ``--compensation-start`` on; reflections from the detached depth of the clean frame).
+2. The depth network predicts 4 disparities from that input.
+3. The pose network (or the known stereo pose) and the ICN see the clean target and sources.
+4. At each scale the disparity is upsampled to full size, the sources are warped into the
+   target, the ICN's ``C * warped + B`` corrects their brightness, and the loss is the minimum
+   reprojection error (auto-masked) against the clean target plus 1e-3 edge-aware smoothness.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+import data as datasets
+import losses
+from compensation import DepthInputCompensation
+from networks import SCALES, DepthNet, IlluminationChangeNet, PoseNet
+
+
+def build_dataset(opts) -> torch.utils.data.Dataset:
+    """The training set named by ``opts.data``."""
+    h, w = opts.resolved_size()
+    if opts.data == "synthetic":
+        return datasets.SyntheticSequence(opts.frames, h, w, seed=opts.seed)
+    if opts.data == "stereo":
+        return datasets.StereoPair(h, w)
+    if opts.root is None:
+        raise ValueError(f"root: --data {opts.data} needs --root PATH, got none")
+    if opts.data == "kitti":
+        if opts.split is None:
+            raise ValueError("split: --data kitti needs --split FILE (e.g. Eigen–Zhou train_files.txt), got none")
+        return datasets.kitti_raw(opts.root, opts.split, h, w)
+    return datasets.folder_sequences(opts.root, h, w)
+
+
+def build_pipeline(opts):
+    """``DayToNight.preset(opts.preset)`` with a lazy procedural bank (rendered on first use)."""
+    from daynight_aug import DayToNight
+    from daynight_aug.flares import ProceduralBank
+
+    return DayToNight.preset(opts.preset, seed=opts.seed, bank=ProceduralBank(lazy=True))
+
+
+class Trainer:
+    """Networks, optimiser, data and logging of one run (``opts``: :class:`options.Options`).
+
+    ``dataset`` and ``pipeline`` replace the ones ``opts`` names (tests pass tiny ones).
+    """
+
+    def __init__(self, opts, dataset=None, pipeline=None):
+        self.opts = opts
+        torch.manual_seed(opts.seed)
+        self.device = torch.device("cuda" if torch.cuda.is_available() and not opts.cpu else "cpu")
+        self.dataset = build_dataset(opts) if dataset is None else dataset
+        self.stereo = "pose" in self.dataset[0]
+        self.depth = DepthNet(opts.weights).to(self.device)
+        self.pose = None if self.stereo else PoseNet(opts.weights).to(self.device)
+        self.icn = IlluminationChangeNet().to(self.device) if opts.icn and not self.stereo else None
+        encoder_lr = opts.lr_pretrained if opts.weights else opts.lr
+        rest = [p for name, p in self.depth.named_parameters() if not name.startswith("encoder.")]
+        for net in (self.pose, self.icn):
+            rest += [] if net is None else list(net.parameters())
+        self.optimizer = torch.optim.AdamW([
+            {"params": self.depth.encoder.parameters(), "lr": encoder_lr},
+            {"params": rest, "lr": opts.lr},
+        ])
+        self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, opts.lr_decay)
+        if opts.compensation:
+            pipeline = build_pipeline(opts) if pipeline is None else pipeline
+            self.compensation = DepthInputCompensation(
+                pipeline, opts.compensation_start, opts.compensation_ramp, camera_height=opts.camera_height,
+                min_depth=opts.min_depth, max_depth=opts.max_depth,
+            )
+        else:
+            self.compensation = None
+        self.step = 0
+
+    def loader(self, epoch: int) -> torch.utils.data.DataLoader:
+        """Shuffled batches, the order seeded by ``(seed, epoch)``."""
+        g = torch.Generator().manual_seed(self.opts.seed * 1_000_003 + epoch)
+        return torch.utils.data.DataLoader(
+            self.dataset, batch_size=self.opts.resolved_batch_size(), shuffle=True, generator=g,
+            num_workers=self.opts.num_workers, drop_last=len(self.dataset) > self.opts.resolved_batch_size(),
+        )
+
+    def networks(self) -> list:
+        return [n for n in (self.depth, self.pose, self.icn) if n is not None]
+
+    def process_batch(self, batch: dict, epoch: int) -> tuple[torch.Tensor, dict]:
+        """Loss of one batch and what went into it (``depth_input``, ``disp``, ``warped``)."""
+        batch = {k: v.to(self.device) for k, v in batch.items()}
+        target, sources, k = batch["target"], batch["sources"], batch["K"]
+        depth_input = target
+        if self.compensation is not None:
+            keys = torch.stack([torch.full_like(batch["index"], epoch), batch["index"]], 1)
+            depth_input = self.compensation(target, keys, k, self.depth)
+        disps = self.depth(depth_input)
+        n_src = sources.shape[1]
+        src = [sources[:, j] for j in range(n_src)]
+        if self.stereo:
+            poses, k_src = [batch["pose"][:, j] for j in range(n_src)], [batch["K_source"][:, j] for j in range(n_src)]
+        else:
+            poses, k_src = [self.pose(target, s) for s in src], [k] * n_src
+        brightness = [self.icn(target, s) for s in src] if self.icn is not None else None
+        identity = losses.identity_errors(target, src) if self.opts.automask else None
+        photometric = smooth = 0.0
+        for s in SCALES:
+            disp = F.interpolate(disps[s], size=target.shape[-2:], mode="bilinear", align_corners=False)
+            depth = losses.disp_to_depth(disp, self.opts.min_depth, self.opts.max_depth)
+            warped = [losses.warp(s_img, depth, p, k, ks) for s_img, p, ks in zip(src, poses, k_src)]
+            if brightness is not None:
+                warped = [c * w + b for w, (c, b) in zip(warped, brightness)]
+            loss, _ = losses.min_reprojection(target, warped, identity)
+            photometric = photometric + loss / len(SCALES)
+            small = F.interpolate(target, size=disps[s].shape[-2:], mode="area")
+            smooth = smooth + losses.smoothness(disps[s], small) / 2**s / len(SCALES)
+        total = photometric + losses.SMOOTHNESS_WEIGHT * smooth
+        return total, {"depth_input": depth_input, "disp": disps, "warped": warped,
+                       "photometric": float(photometric.detach()), "smoothness": float(smooth.detach())}
+
+    def train(self) -> dict:
+        """Train for ``opts.steps`` steps; writes ``OUT/log.jsonl``, ``OUT/options.json`` and
+        ``OUT/last.pt``; returns the last epoch's summary."""
+        out = Path(self.opts.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "options.json").write_text(json.dumps(self.config(), indent=2))
+        log = (out / "log.jsonl").open("w")
+        bar = tqdm(total=self.opts.steps, disable=not self.opts.progress, desc="train", unit="step")
+        epoch, summary = 0, {}
+        start = time.perf_counter()
+        while self.step < self.opts.steps:
+            epoch_losses = []
+            for batch in self.loader(epoch):
+                if self.step >= self.opts.steps:
+                    break
+                p = self.compensation.set_step(self.step) if self.compensation is not None else 0.0
+                loss, parts = self.process_batch(batch, epoch)
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+                record = {"step": self.step, "epoch": epoch, "loss": float(loss), "photometric": parts["photometric"],
+                          "smoothness": parts["smoothness"], "compensation_p": p,
+                          "lr": self.optimizer.param_groups[1]["lr"], "time_s": round(time.perf_counter() - start, 3)}
+                log.write(json.dumps(record) + "\n")
+                epoch_losses.append(record["loss"])
+                self.step += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{record['loss']:.4f}", epoch=epoch)
+            self.scheduler.step()
+            summary = {"epoch": epoch, "steps": self.step, "mean_loss": sum(epoch_losses) / max(len(epoch_losses), 1),
+                       "lr": self.optimizer.param_groups[1]["lr"], "elapsed_s": round(time.perf_counter() - start, 1)}
+            bar.write(f"epoch {epoch:3d}  steps {self.step:6d}  loss {summary['mean_loss']:.4f}  "
+                      f"lr {summary['lr']:.2e}  {summary['elapsed_s']:.1f} s")
+            epoch += 1
+        bar.close()
+        log.close()
+        self.save(out / "last.pt")
+        return summary
+
+    def config(self) -> dict:
+        """Options and, when compensating, the pipeline's configuration (JSON)."""
+        config = {"options": dataclasses.asdict(self.opts), "device": str(self.device)}
+        if self.compensation is not None and hasattr(self.compensation.pipeline, "to_dict"):
+            config["pipeline"] = self.compensation.pipeline.to_dict()
+        return config
+
+    def save(self, path) -> None:
+        state = {"step": self.step, "config": self.config(), "depth": self.depth.state_dict()}
+        for name in ("pose", "icn"):
+            if getattr(self, name) is not None:
+                state[name] = getattr(self, name).state_dict()
+        torch.save(state, path)
