@@ -92,11 +92,11 @@ def _texture(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def render_synthetic(t: float, k: torch.Tensor, size: tuple[int, int], boxes: torch.Tensor,
-                     supersample: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+                     supersample: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
     """Image ``(3, H, W)`` and exact depth ``(1, H, W)`` (metres; +inf for sky) of frame ``t``.
 
     Rays through the pixel centres hit the ground plane and the boxes analytically; the image
-    is rendered at ``supersample`` times the size and box-filtered, the depth at the centres.
+    is rendered at ``supersample`` (odd) times the size and box-filtered, the depth at the centres.
     """
     h, w = size
     n = supersample

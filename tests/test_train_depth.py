@@ -1,0 +1,230 @@
+"""The example depth trainer (examples/train_depth): compensation wiring, metrics, loaders, training.
+
+Tiny images (32x96) and banks, a few steps: the networks run on CPU in seconds.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
+
+from synthetic import blob_bank
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "train_depth"))
+
+import data as datasets  # noqa: E402
+import evaluate as evaluation  # noqa: E402
+import trainer as trainer_module  # noqa: E402
+from metrics import depth_metrics  # noqa: E402
+from options import Options  # noqa: E402
+
+SIZE = (32, 96)
+
+
+@pytest.fixture(scope="module")
+def tiny_sequence():
+    return datasets.SyntheticSequence(frames=6, height=SIZE[0], width=SIZE[1])
+
+
+def tiny_pipeline():
+    return DayToNight(BrightnessPeak(blob_bank(), light_resolution=16), ImagingNoise(), 1.0, 1.0, seed=3)
+
+
+def make_trainer(tmp_path, dataset, pipeline=None, **kw):
+    opts = Options(data="synthetic", out=str(tmp_path), height=SIZE[0], width=SIZE[1], batch_size=2,
+                   compensation_start=0, progress=False, **kw)
+    return trainer_module.Trainer(opts, dataset=dataset, pipeline=pipeline or tiny_pipeline())
+
+
+def first_batch(dataset, indices=(0, 1)):
+    return torch.utils.data.default_collate([dataset[i] for i in indices])
+
+
+# -- metrics ---------------------------------------------------------------------------------------
+
+
+def test_metrics_equal_hand_computed_values():
+    gt, pred = np.array([1.0, 2.0, 4.0]), np.array([1.0, 1.0, 2.0])
+    m = depth_metrics(gt, pred, 1e-3, 80, median_scaling=False)
+    ln2 = math.log(2)
+    expected = {"abs_rel": 1 / 3, "sq_rel": 0.5, "rmse": math.sqrt(5 / 3), "rmse_log": math.sqrt(2 * ln2**2 / 3),
+                "a1": 1 / 3, "a2": 1 / 3, "a3": 1 / 3, "scale": 1.0}
+    assert m == pytest.approx(expected)
+    # median scaling: x2 -> pred (2, 2, 4): only the first pixel is wrong, by 100 %
+    scaled = depth_metrics(gt, pred, 1e-3, 80)
+    assert scaled["scale"] == 2 and scaled["abs_rel"] == pytest.approx(1 / 3) and scaled["rmse"] == pytest.approx(math.sqrt(1 / 3))
+    assert scaled["a1"] == pytest.approx(2 / 3)
+
+
+def test_metrics_depth_range_and_crop_select_pixels():
+    gt = np.array([[1.0, 2.0, 100.0], [0.0, 4.0, 4.0]])
+    pred = np.array([[2.0, 2.0, 1.0], [9.0, 4.0, 2.0]])
+    # gt 100 is above max_depth, gt 0 below min_depth; the crop keeps column 1 only
+    m = depth_metrics(gt, pred, 0.5, 50, crop=(0, 2, 1, 2), median_scaling=False)
+    assert m["abs_rel"] == 0 and m["a1"] == 1
+    m = depth_metrics(gt, pred, 0.5, 50, median_scaling=False)  # pixels 1, 2, 4, 4
+    assert m["abs_rel"] == pytest.approx((1 + 0 + 0 + 0.5) / 4)
+    # predictions are clipped to the range after scaling
+    assert depth_metrics(np.array([10.0]), np.array([1000.0]), 1, 20, median_scaling=False)["abs_rel"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="pred"):
+        depth_metrics(gt, pred[0])
+
+
+# -- compensation: only the depth network's input -----------------------------------------------
+
+
+class SpyPipeline:
+    """Records its calls; returns 1 - image, so a compensated frame is recognisable anywhere."""
+
+    bpg_probability = ing_probability = 0.5
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, image, key=None, **aux):
+        self.calls.append({"image": image.clone(), "key": key.clone(), **aux})
+        return 1 - image
+
+
+def test_compensation_touches_only_the_depth_input(tmp_path, tiny_sequence, monkeypatch):
+    spy = SpyPipeline()
+    trainer = make_trainer(tmp_path, tiny_sequence, spy)
+    trainer.compensation.set_step(0)
+    seen = {"pose": [], "icn": [], "loss_target": [], "depth_net": []}
+    trainer.pose.register_forward_pre_hook(lambda m, args: seen["pose"].append(args))
+    trainer.icn.register_forward_pre_hook(lambda m, args: seen["icn"].append(args))
+    trainer.depth.register_forward_pre_hook(lambda m, args: seen["depth_net"].append(args[0].clone()))
+    real_error = trainer_module.losses.photometric_error
+    monkeypatch.setattr(trainer_module.losses, "photometric_error", lambda p, t, *a: seen["loss_target"].append(t) or real_error(p, t, *a))
+    batch = first_batch(tiny_sequence, (2, 0))
+    _, parts = trainer.process_batch(batch, epoch=5)
+    clean, sources = batch["target"], batch["sources"]
+    (call,) = spy.calls
+    # the pipeline got the clean frame, keys (epoch, index), a detached prediction of the clean frame
+    assert torch.equal(call["image"], clean) and call["key"].tolist() == [[5, 2], [5, 0]]
+    assert not call["depth"].requires_grad and call["depth"].shape == (2, 1, *SIZE)
+    assert torch.equal(call["intrinsics"], batch["K"]) and call["camera_height"] == 1.65
+    assert call["intrinsics"][0, 0, 2] == pytest.approx((SIZE[1] - 1) / 2)  # K at the training size
+    # the depth net: first on the clean frame (for the reflections), then on the compensated one
+    assert torch.equal(seen["depth_net"][0], clean) and torch.equal(seen["depth_net"][1], 1 - clean)
+    assert torch.equal(parts["depth_input"], 1 - clean)
+    for target, source in seen["pose"] + seen["icn"]:
+        assert torch.equal(target, clean) and any(torch.equal(source, sources[:, j]) for j in range(2))
+    assert len(seen["pose"]) == len(seen["icn"]) == 2
+    assert seen["loss_target"] and all(torch.equal(t, clean) for t in seen["loss_target"])
+
+
+def test_no_compensation_before_the_start_step(tmp_path, tiny_sequence):
+    spy = SpyPipeline()
+    trainer = make_trainer(tmp_path, tiny_sequence, spy)
+    trainer.compensation.start_step = 20_000
+    assert trainer.compensation.set_step(19_999) == 0.0
+    batch = first_batch(tiny_sequence)
+    _, parts = trainer.process_batch(batch, epoch=0)
+    assert not spy.calls and torch.equal(parts["depth_input"], batch["target"])
+    assert trainer.compensation.set_step(20_000) == 0.5
+
+
+def test_keyed_nights_do_not_depend_on_the_batch(tmp_path, tiny_sequence):
+    """Key (epoch, index): sample 1's night is the same alone or beside sample 3, and in a
+    rebuilt trainer (what a DataLoader worker holds); the next epoch gives another night."""
+    def night(trainer, indices, epoch):
+        batch = first_batch(tiny_sequence, indices)
+        keys = torch.stack([torch.full_like(batch["index"], epoch), batch["index"]], 1)
+        return trainer.compensation(batch["target"], keys, batch["K"], trainer.depth)
+
+    runs = []
+    for _ in range(2):
+        trainer = make_trainer(tmp_path, tiny_sequence)
+        trainer.compensation.set_step(0)
+        pair, alone, later = night(trainer, (3, 1), 0), night(trainer, (1,), 0), night(trainer, (1,), 1)
+        runs.append(pair)
+        assert torch.equal(pair[1], alone[0])
+        assert not torch.equal(alone, later)
+        assert not torch.equal(pair[1], tiny_sequence[1]["target"])
+    assert torch.equal(runs[0], runs[1])
+
+
+# -- training ----------------------------------------------------------------------------------
+
+
+def test_synthetic_training_lowers_the_loss_and_beats_the_untrained_net(tmp_path):
+    train_set = datasets.SyntheticSequence(frames=10, height=SIZE[0], width=SIZE[1])
+    trainer = make_trainer(tmp_path, train_set, steps=12, lr=3e-4)
+    test_set, max_depth, median = evaluation.test_set("synthetic", None, *SIZE)
+    test_set = test_set[:4]
+    before = evaluation.evaluate(trainer.depth, test_set, max_depth, median)["abs_rel"]
+    trainer.depth.train()
+    trainer.train()
+    log = [__import__("json").loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == list(range(12))
+    assert np.mean([r["loss"] for r in log[-3:]]) < np.mean([r["loss"] for r in log[:3]])
+    after = evaluation.evaluate(trainer.depth, test_set, max_depth, median)["abs_rel"]
+    assert after < before
+    state = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert state["step"] == 12 and "icn" in state and state["config"]["pipeline"]["seed"] == 3
+
+
+# -- data --------------------------------------------------------------------------------------
+
+
+def test_synthetic_depth_is_exact_on_the_road():
+    k = datasets.synthetic_intrinsics(SIZE)
+    _, depth = datasets.render_synthetic(0, k, SIZE, datasets.synthetic_boxes())
+    v, u = SIZE[0] - 1, SIZE[1] // 2  # bottom row, centre: the road, no box (|x| > 2.5 m)
+    assert depth[0, v, u].item() == pytest.approx(k[1, 1].item() * datasets.CAMERA_HEIGHT / (v - k[1, 2].item()), rel=1e-5)
+    assert math.isinf(depth[0, 0, u].item())  # sky
+
+
+def _write_png(path, array):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), array)
+
+
+def test_robotcar_night_reads_the_adds_layout(tmp_path):
+    rng = np.random.default_rng(0)
+    _write_png(tmp_path / "night_val_411" / "0000029783.png", rng.integers(0, 255, (960, 32, 3), dtype=np.uint8))
+    raw = rng.integers(0, 40 * 256, (960, 32), dtype=np.uint16)
+    _write_png(tmp_path / "night_val_411_gt" / "0000029783.png", raw)
+    (tmp_path / "val_night_files.txt").write_text("night_val_411/0000029783\n")
+    ds = datasets.robotcar_night(tmp_path, height=32, width=64)
+    sample = ds[0]
+    assert ds.max_depth == 40 and sample["image"].shape == (3, 32, 64)
+    np.testing.assert_allclose(sample["depth"][0].numpy(), raw[160:800] / 256.0)
+
+
+def test_nuscenes_night_reads_the_rnw_layout(tmp_path):
+    name = "n015-2018-11-21-19-38-26+0800__CAM_FRONT__1542800444912460"
+    _write_png(tmp_path / "test" / "color" / f"{name}.jpg", np.full((90, 160, 3), 128, np.uint8))
+    gt = np.arange(90 * 160, dtype=np.float32).reshape(90, 160) / 300
+    (tmp_path / "test" / "gt").mkdir()
+    np.save(tmp_path / "test" / "gt" / f"{name}.npy", gt)
+    (tmp_path / "splits").mkdir()
+    (tmp_path / "splits" / "night_test_split.txt").write_text(name + "\n")
+    ds = datasets.nuscenes_night(tmp_path, height=32, width=96)
+    sample = ds[0]
+    assert ds.max_depth == 60 and sample["image"].shape == (3, 32, 96)
+    # centre crop 1536x512 of 1600x900, scaled: 154 x 51 of 160 x 90
+    np.testing.assert_array_equal(sample["depth"][0].numpy(), gt[19:70, 3:157])
+
+
+def test_kitti_raw_reads_split_files_and_scales_intrinsics(tmp_path):
+    drive = "2011_09_26/2011_09_26_drive_0001_sync"
+    for frame in (4, 5, 6):
+        _write_png(tmp_path / drive / "image_02" / "data" / f"{frame:010d}.png", np.zeros((375, 1242, 3), np.uint8))
+    (tmp_path / "2011_09_26" / "calib_cam_to_cam.txt").write_text(
+        "P_rect_02: 721.5377 0 609.5593 44.85728 0 721.5377 172.854 0.2163791 0 0 1 0.002745884\n")
+    split = tmp_path / "train_files.txt"
+    split.write_text(f"{drive} 5 l\n")
+    sample = datasets.kitti_raw(tmp_path, split, height=64, width=192)[0]
+    assert sample["sources"].shape == (2, 3, 64, 192)
+    assert sample["K"][0, 0].item() == pytest.approx(721.5377 * 192 / 1242, rel=1e-5)
+    split.write_text(f"{drive} 5\n")
+    with pytest.raises(ValueError, match="split_file"):
+        datasets.kitti_raw(tmp_path, split)
