@@ -171,8 +171,12 @@ class Trainer:
     def config(self) -> dict:
         """Options and, when compensating, the pipeline's configuration (JSON)."""
         config = {"options": dataclasses.asdict(self.opts), "device": str(self.device)}
-        if self.compensation is not None and hasattr(self.compensation.pipeline, "to_dict"):
-            config["pipeline"] = self.compensation.pipeline.to_dict()
+        pipeline = None if self.compensation is None else self.compensation.pipeline
+        if hasattr(pipeline, "to_dict"):
+            try:
+                config["pipeline"] = pipeline.to_dict()
+            except TypeError:  # an in-memory light-source bank has no description
+                config["pipeline"] = {"seed": pipeline.seed, "repr": repr(pipeline)}
         return config
 
     def save(self, path) -> None:
