@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from daynight_aug.transforms.brightness_peak import rescale_intrinsics
+from daynight_aug.functional.geometry import resize_intrinsics
 
 CAMERA_HEIGHT = 1.65  # metres (KITTI; the synthetic camera too)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -49,7 +49,7 @@ def to_tensor(image: np.ndarray, size: tuple[int, int] | None = None) -> torch.T
 def resized_intrinsics(k: np.ndarray, native: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
     """``(3, 3)`` K of an image of ``native = (H, W)`` pixels resized to ``size``."""
     k = torch.as_tensor(np.asarray(k, dtype=np.float32)[:3, :3])
-    return rescale_intrinsics(k, size[1] / native[1], size[0] / native[0])
+    return resize_intrinsics(k, native, size)
 
 
 def check_size(height: int, width: int) -> tuple[int, int]:

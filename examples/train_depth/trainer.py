@@ -149,7 +149,7 @@ class Trainer:
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
-                record = {"step": self.step, "epoch": epoch, "loss": float(loss), "photometric": parts["photometric"],
+                record = {"step": self.step, "epoch": epoch, "loss": float(loss.detach()), "photometric": parts["photometric"],
                           "smoothness": parts["smoothness"], "compensation_p": p,
                           "lr": self.optimizer.param_groups[1]["lr"], "time_s": round(time.perf_counter() - start, 3)}
                 log.write(json.dumps(record) + "\n")
