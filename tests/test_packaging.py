@@ -149,7 +149,10 @@ def test_each_integration_extra_installs_its_library_and_all_and_dev_install_eve
 
 
 def _modules_the_tests_import() -> set[str]:
-    local = {p.stem for p in (ROOT / "tests").glob("*.py")} | {"daynight_aug"}
+    # the tests' own modules and the examples' (tests/test_train_depth.py imports
+    # examples/train_depth/data.py as ``data``)
+    local = {p.stem for p in (ROOT / "tests").glob("*.py")} | {p.stem for p in (ROOT / "examples").rglob("*.py")}
+    local.add("daynight_aug")
     modules = set()
     for path in (ROOT / "tests").glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
