@@ -285,3 +285,17 @@ def test_auto_exposure_only_darkens():
     lights[1] = 4.0
     e = auto_exposure(image, lights, torch.ones(2), torch.full((2,), 2.0), torch.tensor([0.5, 0.5]))
     assert e[0] == 1 and e[1] == pytest.approx(0.5)  # mean 0.25 stays; a white-clipped frame halves
+
+
+def test_up_to_scale_depth_fits_the_ground_once(monkeypatch):
+    """The scale fit's plane serves the height placement too (the fit is most of resolve's time)."""
+    depth, k = scene_depth(2)
+    calls = []
+    fit = geometry.ground_plane
+    monkeypatch.setattr(geometry, "ground_plane", lambda *a, **kw: calls.append(1) or fit(*a, **kw))
+    bp = BrightnessPeak(blob_bank())
+    image = torch.full((2, 3, *depth.shape[-2:]), 0.5)
+    params = bp.resolve(bp.sample_params(2, gen(1)), image, depth=depth, intrinsics=k)
+    assert len(calls) == 1 and not params.scale_fallback.any()
+    scale, fallback, _ = geometry.ground_scale(depth, k, 1.65)
+    assert torch.equal(params.metric_scale, scale) and torch.equal(params.scale_fallback, fallback)

@@ -35,6 +35,7 @@ __all__ = [
     "depth_to_normals_and_mask",
     "ground_plane",
     "ground_scale",
+    "scale_from_ground",
     "light_depth_limit",
     "light_positions",
     "map_intrinsics",
@@ -571,16 +572,25 @@ def ground_scale(
     result is formed, so a float32 batch gives the same bits as its samples one at a time.
     """
     depth_c = _check_depth(depth)
-    b = depth_c.shape[0]
-    height = _positive_batch_param(camera_height, b, "camera_height", depth_c.device, torch.float64)
+    height = _positive_batch_param(camera_height, depth_c.shape[0], "camera_height", depth_c.device, torch.float64)
     if not isinstance(default_scale, (int, float)) or not (math.isfinite(default_scale) and default_scale > 0):
         raise ValueError(f"default_scale: expected a finite number > 0, got {default_scale!r}")
     _, estimate, ok = ground_plane(
         depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance
     )
-    safe_estimate = torch.where(ok, estimate, height / default_scale)
-    scale = torch.where(ok, height / safe_estimate, torch.full_like(height, float(default_scale)))
+    scale, safe_estimate = scale_from_ground(estimate, ok, height, default_scale)
     return scale.to(depth_c.dtype), ~ok, safe_estimate.to(depth_c.dtype)
+
+
+def scale_from_ground(estimate, found, camera_height, default_scale: float = 1.0):
+    """``(scale, estimate)``, float64 ``(B,)``: ``camera_height / estimate`` where the ground was
+    found (:func:`ground_plane`), ``default_scale`` elsewhere, with the estimate there set to
+    ``camera_height / default_scale`` so that ``scale == camera_height / estimate`` always holds.
+    ``camera_height`` in metres, scalar or ``(B,)``, > 0 (checked by the callers)."""
+    height = torch.as_tensor(camera_height, dtype=torch.float64, device=estimate.device).expand_as(estimate)
+    safe_estimate = torch.where(found, estimate, height / default_scale)
+    scale = torch.where(found, height / safe_estimate, torch.full_like(height, float(default_scale)))
+    return scale, safe_estimate
 
 
 # --------------------------------------------------------------------------------------------

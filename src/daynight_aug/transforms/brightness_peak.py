@@ -517,11 +517,15 @@ class BrightnessPeak(RandomTransform):
         depth, intrinsics, height = scene
         params = params.to(depth.device)
         b = depth.shape[0]
+        plane = None  # the ground (normal, metres, found) when the scale fit gives it
         if height is None:
             scale = torch.ones(b, dtype=depth.dtype, device=depth.device)
             fallback = torch.zeros(b, dtype=torch.bool, device=depth.device)
-        else:
-            scale, fallback, _ = geometry.ground_scale(depth, intrinsics, height)
+        else:  # geometry.ground_scale, keeping the plane for the height placement (one fit)
+            normal, estimate, found = geometry.ground_plane(depth, intrinsics)
+            scale64, _ = geometry.scale_from_ground(estimate, found, height)
+            scale, fallback = scale64.to(depth.dtype), ~found
+            plane = (normal, estimate * scale64, found)
             if self.on_scale_failure == "raise" and bool(fallback.any()):
                 raise ValueError(
                     f"depth: no ground plane found in sample(s) {torch.nonzero(fallback).flatten().tolist()} to make "
@@ -541,7 +545,8 @@ class BrightnessPeak(RandomTransform):
             z = (lo + (hi - lo) * u) * z_max  # paper: z_i in (0, limit]
         else:  # at the sampled height; where that is impossible, uniform in [z_min, z_max]
             z_min = torch.minimum(torch.full_like(z_max, self.min_light_depth), z_max)
-            plane = self._ground(metric, intrinsics, camera_height if flat else None)
+            if plane is None:
+                plane = self._ground(metric, intrinsics, camera_height if flat else None)
             at_height = self._height_depth(pixel_xy, u, intrinsics, *plane)
             z = torch.where(torch.isfinite(at_height), at_height, z_min + u * (z_max - z_min))
             z = torch.maximum(z, z_min)
