@@ -14,19 +14,9 @@ import pytest
 import daynight_aug.integrations
 from daynight_aug.cli import main
 from daynight_aug.render import PARAMS_FILE, render_folder
-from test_render import GOOD, SMALL_BANK, hashes, make_tree, pipeline
+from test_render import GOOD, SMALL_BANK, _private_cache, cache_dir, hashes, make_tree, pipeline  # noqa: F401 (fixtures)
 
 ARGS = ["--seed", "3", "--no-progress", *SMALL_BANK]
-
-
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture(autouse=True)
-def _private_cache(cache_dir, monkeypatch):
-    monkeypatch.setenv("DAYNIGHT_AUG_CACHE", str(cache_dir))
 
 
 @pytest.fixture(scope="module")

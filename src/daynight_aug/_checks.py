@@ -168,6 +168,13 @@ def check_device(value, name: str) -> str | None:
         raise ValueError(f"{name}: expected a device name such as 'cpu' or 'cuda', got {value!r} ({error})") from None
 
 
+def check_choice(value, options: tuple[str, ...], name: str) -> str:
+    """``value`` if it is one of ``options``, else ``ValueError`` naming ``name`` and the options."""
+    if value not in options:
+        raise ValueError(f"{name}: expected one of {options}, got {value!r}")
+    return value
+
+
 def check_probability(value, name: str) -> float:
     """A ``float`` in [0, 1] from a real number; ``TypeError`` for other types (bools included)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):

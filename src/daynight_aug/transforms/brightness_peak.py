@@ -9,7 +9,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
 from ..functional import geometry, shading
@@ -269,13 +269,12 @@ class BrightnessPeak(RandomTransform):
         self.blur_range = check_range(blur_range, "blur_range")
         if self.darken_range[1] > 1:
             raise ValueError(f"darken_range: expected s_d <= 1 (a darkening), got {darken_range!r}")
-        if colour not in COLOUR_MODES:
-            raise ValueError(f"colour: expected one of {COLOUR_MODES}, got {colour!r}")
+        check_choice(colour, COLOUR_MODES, "colour")
         self.colour, self.cct_probability = colour, cct_probability
         self.light_resolution = light_resolution
-        self.lighting = _choice(lighting, LIGHTING_MODELS, "lighting")
+        self.lighting = check_choice(lighting, LIGHTING_MODELS, "lighting")
         physical = self.lighting == "physical"
-        self.placement = _choice(self._lighting_defaults()["placement"] if placement is None else placement, PLACEMENTS, "placement")
+        self.placement = check_choice(self._lighting_defaults()["placement"] if placement is None else placement, PLACEMENTS, "placement")
         self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range", positive=False)
         if not (self.depth_fraction_range[0] >= 0 and 0 < self.depth_fraction_range[1] <= 1):
             raise ValueError(f"depth_fraction_range: expected fractions in [0, 1] with max > 0, got {depth_fraction_range!r}")
@@ -289,7 +288,7 @@ class BrightnessPeak(RandomTransform):
         self.rolloff = self._lighting_defaults()["rolloff"] if rolloff is None else check_bool(rolloff, "rolloff")
         self.k_d, self.k_s = check_number(k_d, "k_d", NON_NEGATIVE), check_number(k_s, "k_s", NON_NEGATIVE)
         self.shininess = check_number(self._lighting_defaults()["shininess"] if shininess is None else shininess, "shininess", NON_NEGATIVE)
-        self.normals = _choice(normals, ("exact", "paper"), "normals")
+        self.normals = check_choice(normals, ("exact", "paper"), "normals")
         self.reflection_gain = check_number(reflection_gain, "reflection_gain", NON_NEGATIVE)
         self.background_darken_range = check_range(background_darken_range, "background_darken_range")
         if self.background_darken_range[1] > 1:
@@ -298,7 +297,7 @@ class BrightnessPeak(RandomTransform):
         self.exposure_target_range = check_range(exposure_target_range, "exposure_target_range")
         if self.exposure_target_range[1] > 1:
             raise ValueError(f"exposure_target_range: expected mean linear luminances in (0, 1], got {exposure_target_range!r}")
-        self.on_scale_failure = _choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
+        self.on_scale_failure = check_choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
         self.shading_scale = check_number(shading_scale, "shading_scale", Interval(0.0, 1.0, open_low=True))
         self._working: dict[tuple[int, str], torch.Tensor] = {}
 
@@ -636,12 +635,6 @@ class BrightnessPeak(RandomTransform):
         state = self.__dict__.copy()
         state["_working"] = {}  # rebuilt lazily in each worker
         return state
-
-
-def _choice(value, options: tuple[str, ...], name: str) -> str:
-    if value not in options:
-        raise ValueError(f"{name}: expected one of {options}, got {value!r}")
-    return value
 
 
 def _sample_cct(batch: int, generator) -> torch.Tensor:

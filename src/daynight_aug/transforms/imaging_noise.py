@@ -7,7 +7,7 @@ import warnings
 
 import torch
 
-from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_device, check_int, check_values
+from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_choice, check_device, check_int, check_values
 from .._rng import draw_seeds
 from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
@@ -124,10 +124,8 @@ class ImagingNoise(RandomTransform):
         self.ratio_range = check_range(ratio_range, "ratio_range")
         if self.ratio_range[0] < 1:
             raise ValueError(f"ratio_range: expected s_n >= 1 (the image is darkened), got {ratio_range!r}")
-        if noise not in NOISE_COMPOSITIONS:
-            raise ValueError(f"noise: expected one of {NOISE_COMPOSITIONS}, got {noise!r}")
-        if isp not in ISP_MODELS:
-            raise ValueError(f"isp: expected one of {ISP_MODELS}, got {isp!r}")
+        check_choice(noise, NOISE_COMPOSITIONS, "noise")
+        check_choice(isp, ISP_MODELS, "isp")
         bit_depth = check_int(bit_depth, "bit_depth", 1, 24)
         self.white_level = gamma_isp.white_level(bit_depth)
         profiles = _profiles(cameras)
