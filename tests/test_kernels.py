@@ -142,6 +142,25 @@ def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypat
     assert torch.allclose(biased - unbiased, terms["bias_dn"][:, :, None, None].expand_as(raw), atol=1e-4)
 
 
+def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
+    # means spread over the exact regime (guided CDF search, ambiguous cells finished in float64)
+    # and across the threshold into the Gaussian one; the counts must agree exactly
+    gain = torch.tensor([0.5, 2.0])
+    lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * 80
+    lam[:, :, :8] = torch.arange(8.0)[:, None] / 32  # exactly on table rows, 0 included
+    raw = lam * gain[:, None, None, None]
+    seeds = torch.tensor([11, -12])
+    fused = noise_kernel.fused_noise(
+        raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=gain, read=fn.READ_NONE, read_scale=None,
+        tukey_lambda=None, row_scale=None, bias_dn=None, quantize=False, exact_below=fn.EXACT_POISSON_BELOW,
+    )
+    reference = fn.counter_noise(raw, seeds, gain=gain)
+    exact = lam < fn.EXACT_POISSON_BELOW
+    assert exact.float().mean() > 0.7
+    assert torch.equal(fused[exact], reference[exact])
+    assert (fused[~exact] - reference[~exact]).abs().max() <= 1e-4 * raw.max()
+
+
 def test_kernel_is_used_on_cpu_and_the_fallback_when_numba_is_missing(monkeypatch):
     t = ImagingNoise(row=True)
     x = image()

@@ -3,14 +3,15 @@
 Per element, in float32 unless stated (the order of :meth:`ImagingNoise._apply`'s torch path),
 with ``log`` and ``exp`` from :mod:`.fastmath` (vectorised; within 4e-7 of libm):
 gamma ISP in (``R = s_bit I**(1/g_n) / s_n``, as ``exp(log)``), shot noise (exact Poisson by
-table inversion below ``exact_below`` electrons, float64 where the table is ambiguous; Gaussian
-above), read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
+inversion below ``exact_below`` electrons, a guided search of the float64 CDF table, the same
+counts as the torch path's code table; Gaussian above), read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
 gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
 stream ``s`` of sample ``b`` (``i`` the flat index within the sample; rows ``c * H + y``).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -18,19 +19,18 @@ import torch
 
 from .. import noise as fn
 from ..noise import (
-    _SHIFT_TERMS, _TABLE_LAMBDA_STEP, _TABLE_U_BINS, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM,
+    _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM,
     READ_GAUSSIAN, READ_NONE, READ_TUKEY, STREAM_READ, STREAM_ROW, STREAM_SHOT,
 )
 from . import jit, run
 from .fastmath import exp_, log_
-from .rng import uniform
+from .rng import stream_key, uniform
 
 _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
 _T = tuple(np.float32(c) for c in NORMAL_TAIL)
 _LOG4 = np.float32(math.log(4.0))
 _TAIL_FROM = np.float32(NORMAL_TAIL_FROM)
 _INV_STEP = np.float32(1.0 / _TABLE_LAMBDA_STEP)
-_BINS = np.float32(_TABLE_U_BINS)
 _POW_FLOOR = np.float32(1e-12)  # functional.isp._FLOOR
 
 
@@ -99,37 +99,120 @@ def power_(x, exponent, scratch, out):
     exp_(scratch, out)
 
 
+# Guide table of the CDF search (:func:`poisson_tables`): u bins per lambda row. 64 int16 per
+# row (260 KiB at exact_below = 64) start the search within ~1 step; the torch path's code table
+# (4 KiB per row, 8 MiB) is looked up at random and costs more per element on a CPU (measured).
+GUIDE_BINS = 64
+_GUIDE = np.float32(GUIDE_BINS)
+
+
+@functools.lru_cache(maxsize=8)
+def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(guide, cdf)`` for :func:`shot_noise_`: ``cdf`` is ``noise._poisson_tables``' float64 CDF
+    table (``cdf[j, c] = F(c - 7; lam_j)``) and ``guide[j, m]``, int16, the first column ``c``
+    with ``cdf[j, c] > m / GUIDE_BINS``: where the search for ``u`` in bin ``m`` starts."""
+    cdf = fn._poisson_tables(float(exact_below), torch.device("cpu"))[1].numpy()
+    edges = np.arange(GUIDE_BINS) / GUIDE_BINS
+    guide = np.stack([np.searchsorted(row, edges, side="right") for row in cdf]).astype(np.int16)
+    assert guide.max() + 2 < cdf.shape[1]  # the search's three loads stay in the row
+    return guide, cdf
+
+
+_INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
+_INV_INTEGER = tuple(1.0 / max(i, 1) for i in range(_SHIFT_TERMS))
+
+
 @jit
-def poisson(lam, u, gaussian, exact_below, code_table, cdf_table):
-    """One Poisson sample of the float32 mean ``lam`` from ``u`` (``noise._poisson_from_uniform``);
-    ``gaussian`` is the standard normal quantile of ``u``, used above ``exact_below``."""
-    if lam >= exact_below:
-        return gaussian * math.sqrt(lam) + lam
-    scaled = min(max(lam * _INV_STEP, np.float32(0.0)), exact_below * _INV_STEP)
-    row = int(scaled)
-    code = code_table[row, int(u * _BINS)]
-    if code >= 0:
-        return np.float32(code)
-    # ambiguous cell: F(k; lam) = sum_i P(i; h) F(k - i; lam_row), then step up (float64)
-    start = -1 - int(code)
-    h = (np.float64(scaled) - row) * _TABLE_LAMBDA_STEP
-    weight = math.exp(-h)
-    column = start + _SHIFT_TERMS
-    cdf = weight * cdf_table[row, column]
-    cdf_below = weight * cdf_table[row, column - 1]
+def exp_minus(h):
+    """``exp(-h)`` in float64 for ``0 <= h < 1/32``: the Taylor series to degree 8, whose
+    remainder ``h**9 / 9!`` is below 1e-19 (no libm call: a scalar ``math.exp`` costs ~50 ns)."""
+    p = _INV_FACTORIAL[8]
+    for i in range(7, -1, -1):
+        p = p * -h + _INV_FACTORIAL[i]
+    return p
+
+
+@jit
+def poisson_finish(lam, u, column, cdf, columns):
+    """``min{k >= column - 7 : F(k; lam) > u}`` (float64; ``column`` a CDF-table column at or
+    below the answer's), as ``noise._exact_poisson_finish``: with ``lam = lam_j + h``,
+    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)``, the terms ``i >= 7`` dropped (< 1e-14).
+    ``cdf`` is the flattened CDF table, ``columns`` its row length."""
+    scaled = np.float64(lam * _INV_STEP)
+    row = np.uint64(scaled)
+    h = (scaled - np.float64(row)) * _TABLE_LAMBDA_STEP
+    at = row * np.uint64(columns) + np.uint64(column)
+    weight = exp_minus(h)  # P(0; h), then P(i; h) = P(i - 1; h) h / i
+    cdf_k = weight * cdf[at]
+    cdf_below = weight * cdf[at - np.uint64(1)]
     for i in range(1, _SHIFT_TERMS):
-        weight = weight * h / i
-        cdf += weight * cdf_table[row, column - i]
-        cdf_below += weight * cdf_table[row, column - i - 1]
-    pmf = cdf - cdf_below
-    mean = row * _TABLE_LAMBDA_STEP + h
+        weight = weight * h * _INV_INTEGER[i]
+        cdf_k += weight * cdf[at - np.uint64(i)]
+        cdf_below += weight * cdf[at - np.uint64(i + 1)]
+    pmf = cdf_k - cdf_below
+    mean = np.float64(row) * _TABLE_LAMBDA_STEP + h
     u64 = np.float64(u)
-    k = start
-    while cdf <= u64:
+    k = np.int64(column) - _SHIFT_TERMS
+    while cdf_k <= u64:
         k += 1
         pmf = pmf * (mean / k)
-        cdf += pmf
+        cdf_k += pmf
     return np.float32(k)
+
+
+@jit
+def shot_noise_(value, u, k, exact_below, guide, cdf, columns, work, index):
+    """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
+    two regimes, the value of ``noise._poisson_from_uniform`` for each element.
+
+    ``guide`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
+    ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers. The elements
+    are split by regime first:
+
+    * at and above ``exact_below``, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised over
+      the gathered elements;
+    * below it, exact inversion ``X = min{k : F(k; lam) > u}`` by a guided search of the
+      float64 CDF table: with ``lam`` in ``[lam_j, lam_{j+1})``,
+      ``F(k; lam_{j+1}) <= F(k; lam) <= F(k; lam_j)``, so ``X`` lies between
+      ``k_j = min{k : F(k; lam_j) > u}`` and ``k_{j+1}``. A branch-free pass finds ``k_j``
+      within two steps of the guide and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are
+      then equal); the rest (2-4 %) are finished exactly by :func:`poisson_finish`.
+    """
+    lam, gathered, z, scratch = work[0], work[1], work[2], work[3]
+    dark, bright, column = index[0], index[1], index[2]
+    n_dark = n_bright = 0
+    for x in range(value.size):  # branch-free compaction
+        lam[x] = max(value[x] / k, np.float32(0.0))
+        is_dark = np.int64(lam[x] < exact_below)
+        dark[n_dark] = x
+        bright[n_bright] = x
+        n_dark += is_dark
+        n_bright += 1 - is_dark
+    if n_bright:
+        for i in range(n_bright):
+            gathered[i] = u[bright[i]]
+        normal_quantile_(gathered[:n_bright], scratch[:n_bright], z[:n_bright])
+        for i in range(n_bright):
+            x = bright[i]
+            value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
+    bins, stride = np.uint64(GUIDE_BINS), np.uint64(columns)
+    n_pending = 0
+    for i in range(n_dark):  # no branch: the CPU cannot predict these comparisons
+        x = dark[i]
+        row = np.uint64(lam[x] * _INV_STEP)
+        u64 = np.float64(u[x])
+        at = row * stride
+        start = at + np.uint64(guide[row * bins + np.uint64(u[x] * _GUIDE)])
+        # two steps up the (non-decreasing) row from three independent loads
+        below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
+        c = start - at + np.uint64(below_0) + np.uint64(below_1)
+        value[x] = np.float32(np.int64(c) - _SHIFT_TERMS) * k
+        dark[n_pending] = x  # overwrites only entries already read
+        column[n_pending] = c
+        n_pending += np.int64((below_1 & below_2) | (cdf[at + stride + c] <= u64))
+    for i in range(n_pending):
+        x = dark[i]
+        value[x] = poisson_finish(lam[x], u[x], column[i], cdf, columns) * k
 
 
 @jit
@@ -141,15 +224,15 @@ def uniforms_(key, start, out):
 
 @jit
 def noise_chain(
-    data, out, gamma_isp, ratio, gain, read_scale, tukey_lambda, row_scale, bias_dn, keys,
-    shot, read, row, quantize, white_level, g_n, inv_g_n, exact_below, code_table, cdf_table,
+    data, out, gamma_isp, ratio, gain, read_scale, tukey_lambda, row_scale, bias_dn, seeds,
+    shot, read, row, quantize, white_level, g_n, inv_g_n, exact_below, guide, cdf_table,
 ):
     """The noise chain on ``data`` (B, C, H, W) float32 into ``out`` (same shape), row by row.
 
     ``gamma_isp``: ``data`` is a gamma-encoded image in [0, 1] and ``out`` the noisy image,
     else both are raw frames in DN. Per-sample float32 ``(B,)``: ``ratio`` (s_n), ``gain`` (K,
     DN/e-), ``read_scale`` (DN), ``tukey_lambda``, ``row_scale`` (DN); ``bias_dn`` (B, C) DN
-    added before rounding; ``keys`` (B, 3) uint64 stream keys (shot, read, row). ``read`` is
+    added before rounding; ``seeds`` (B,) uint64 noise seeds (their int64 bits). ``read`` is
     one of ``noise.READ_NONE``, ``READ_GAUSSIAN``, ``READ_TUKEY``; ``g_n`` and ``inv_g_n``
     (``float32(1 / g_n)``) the ISP gamma; ``white_level`` (DN) and ``exact_below`` float32.
     Each row goes through a few passes over row buffers (the transcendental ones vectorised).
@@ -160,15 +243,20 @@ def noise_chain(
     z = np.empty(width, np.float32)
     scratch = np.empty(width, np.float32)
     scratch_2 = np.empty(width, np.float32)
+    work = np.empty((4, width), np.float32)
+    index = np.empty((3, width), np.int64)
+    columns = cdf_table.shape[1]
+    guide_flat, cdf_flat = guide.reshape(-1), cdf_table.reshape(-1)
     offsets = np.empty(channels * height, np.float32)
     row_scratch = np.empty(channels * height, np.float32)
     for b in range(batch):
         to_raw = white_level / ratio[b]
         to_linear = ratio[b] / white_level
         k, scale = gain[b], read_scale[b]
+        shot_key, read_key = stream_key(seeds[b], STREAM_SHOT), stream_key(seeds[b], STREAM_READ)
         offsets[:] = 0.0
         if row:
-            uniforms_(keys[b, STREAM_ROW], 0, offsets)
+            uniforms_(stream_key(seeds[b], STREAM_ROW), 0, offsets)
             normal_quantile_(offsets.copy(), row_scratch, offsets)
             offsets *= row_scale[b]
         for c in range(channels):
@@ -180,13 +268,10 @@ def noise_chain(
                 else:
                     value[:] = data[b, c, y]
                 if shot:
-                    uniforms_(keys[b, STREAM_SHOT], base, u)
-                    if value.max() / k >= exact_below:  # max(v) / k == max(v / k): rounding is monotone
-                        normal_quantile_(u, scratch, z)
-                    for x in range(width):
-                        value[x] = poisson(value[x] / k, u[x], z[x], exact_below, code_table, cdf_table) * k
+                    uniforms_(shot_key, base, u)
+                    shot_noise_(value, u, k, exact_below, guide_flat, cdf_flat, columns, work, index)
                 if read != READ_NONE:
-                    uniforms_(keys[b, STREAM_READ], base, u)
+                    uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
                         normal_quantile_(u, scratch, z)
                     else:
@@ -224,14 +309,13 @@ def fused_noise(
         return (torch.zeros(batch) if value is None else value).float().contiguous().numpy()
 
     bias = torch.zeros(batch, channels) if bias_dn is None else bias_dn
-    keys = torch.stack([fn.stream_keys(seeds, s) for s in (STREAM_SHOT, STREAM_READ, STREAM_ROW)], 1)
-    code_table, cdf_table = fn._poisson_tables(float(exact_below), data.device)
+    guide, cdf_table = poisson_tables(float(exact_below))
     out = torch.empty_like(data)
     done = run(
         noise_chain, data.contiguous().numpy(), out.numpy(), gamma_isp, per_sample(ratio), per_sample(gain),
         per_sample(read_scale), per_sample(tukey_lambda), per_sample(row_scale), bias.float().contiguous().numpy(),
-        keys.numpy().view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
+        seeds.to(torch.int64).contiguous().numpy().view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
         np.float32(white_level), np.float32(g_n), np.float32(1.0 / g_n), np.float32(exact_below),
-        code_table.numpy(), cdf_table.numpy(),
+        guide, cdf_table,
     )
     return out if done else None

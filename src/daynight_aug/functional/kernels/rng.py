@@ -27,3 +27,10 @@ def uniform(key, index):
     """Float32 uniform on (0, 1) of element ``index`` (int) of the stream with uint64 ``key``."""
     bits = mix64(key + np.uint64(index + 1) * _GAMMA) >> _TOP
     return max(np.float32(bits) * _SCALE, _FLOOR)
+
+
+@jit
+def stream_key(seed, stream):
+    """``mix64(mix64(seed) + stream)``: the uint64 key of counter stream ``stream`` of the
+    noise seed ``seed`` (uint64 bits of the int64 seed), as ``_rng.stream_keys``."""
+    return mix64(mix64(seed) + np.uint64(stream))
