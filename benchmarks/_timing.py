@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -64,6 +65,22 @@ def interleaved(fns: dict, seconds: float = 1.0, rounds: int = 7) -> dict:
                     break
             rates[name].append(calls / elapsed)
     return {name: statistics.median(r) for name, r in rates.items()}
+
+
+def passes_per_call(fn, pixels: int) -> tuple[int, int]:
+    """``(aten ops, passes)`` of one ``fn()`` call from ``torch.profiler``: the top-level aten ops,
+    and those of them with an input of at least ``pixels`` elements (a pass over a full image
+    plane or more). A numba kernel is not an aten op: it is not counted (one fused pass each)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    fn()
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        fn()
+    events = [e for e in prof.events() if e.name.startswith("aten::")]
+    ids = {id(e) for e in events}
+    top = [e for e in events if e.cpu_parent is None or id(e.cpu_parent) not in ids or not e.cpu_parent.name.startswith("aten::")]
+    big = [e for e in top if any(math.prod(shape) >= pixels for shape in e.input_shapes if shape)]
+    return len(top), len(big)
 
 
 def load_average() -> str:
