@@ -47,6 +47,20 @@ def test_composition_is_bpg_then_ing_on_fired_samples_only():
     assert torch.equal(out[untouched], x[untouched])
 
 
+def test_stages_on_every_sample_leave_the_input_and_aux_unchanged_and_equal_the_stages():
+    # with every sample fired the stages get the input itself (no copy): they must not change it
+    d = pipeline(1.0, 1.0)
+    x = images(3)
+    k = torch.tensor([[30.0, 0.0, 20.0], [0.0, 30.0, 12.0], [0.0, 0.0, 1.0]])
+    depth = 2.0 + torch.rand(3, 1, 24, 40, generator=torch.Generator().manual_seed(2))
+    before = (x.clone(), depth.clone(), k.clone())
+    out, p = d(x, generator=torch.Generator().manual_seed(3), return_params=True, depth=depth, intrinsics=k, camera_height=None)
+    for given, kept in zip((x, depth, k), before):
+        assert torch.equal(given, kept)
+    expected = d.ing.apply(d.bpg.apply(x, p.bpg, depth=depth, intrinsics=k, camera_height=None), p.ing)
+    assert torch.equal(out, expected)
+
+
 def test_keyed_samples_do_not_depend_on_batch_composition():
     d = pipeline(1.0, 1.0)
     x = images()

@@ -248,10 +248,13 @@ class DayToNight:
             index = torch.nonzero(fired).squeeze(1)
             if index.numel() == 0:
                 continue
+            if index.numel() == out.shape[0]:  # every sample: no copies in and out
+                out = stage._apply_validated(out, stage_params, **stage_aux)
+                continue
             sub_aux = {k: _select(v, index, batched.shape[0]) for k, v in stage_aux.items()}
             sub = out.index_select(0, index.to(out.device))
             done = stage._apply_validated(sub, stage_params.select(index), **sub_aux)
-            out = out.index_copy(0, index.to(out.device), done) if index.numel() < out.shape[0] else done
+            out = out.index_copy(0, index.to(out.device), done)
         return out
 
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
