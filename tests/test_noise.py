@@ -63,6 +63,32 @@ def test_poisson_exact_for_continuously_varying_means():
     assert stats.kstest(v, "uniform").pvalue > P_MIN
 
 
+def test_poisson_inversion_is_the_exact_inverse_cdf_including_the_extreme_uniforms():
+    """X(u, lam) = min{k : F(k; lam) > u} element by element against scipy's float64 CDF at the
+    float32 mean, for uniforms spread over (0, 1) and at its two ends (the smallest and largest
+    uniform, where the table cells' brackets are widest and the finish takes its second window)."""
+    from daynight_aug.functional import noise as fn
+
+    n = 200_000
+    lam = torch.rand(n, generator=gen(5)) * EXACT_POISSON_BELOW
+    u = torch.rand(n, generator=gen(6)).clamp(min=2.0**-25)  # uniform, as the sampler assumes
+    u[:200], u[200:400] = 2.0**-25, 1.0 - 2.0**-24
+    x = fn._poisson_from_uniform(lam, u.clone(), EXACT_POISSON_BELOW).numpy()
+    cdf = stats.poisson.cdf(np.arange(300)[None, :], lam.double().numpy()[:, None])
+    expected = (cdf <= u.double().numpy()[:, None]).sum(1)
+    assert np.array_equal(x, expected)
+
+
+def test_poisson_finish_refuses_rather_than_overflowing_its_buffer(monkeypatch):
+    from daynight_aug.functional import noise as fn
+
+    code, cdf, brackets = fn._poisson_table_arrays(EXACT_POISSON_BELOW)
+    monkeypatch.setattr(fn, "_poisson_table_arrays", lambda threshold: (code, cdf, brackets | {"ambiguous": 0.0}))
+    lam = torch.rand(50_000, generator=gen(8)) * EXACT_POISSON_BELOW  # ~2500 ambiguous > 64 slots
+    with pytest.raises(RuntimeError, match="more ambiguous Poisson cells"):
+        fn._poisson_from_uniform(lam, torch.rand(50_000, generator=gen(9)).clamp(min=2.0**-25), EXACT_POISSON_BELOW)
+
+
 @pytest.mark.parametrize("lam", [0.5, 10.0, 63.0, 64.0, 150.0, 2000.0])
 def test_poisson_mean_equals_variance_both_regimes(lam):
     n = 200_000

@@ -27,7 +27,7 @@ import torch
 from scipy import stats
 
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, Interval, check_finite, check_parameter, check_tensor, check_values
-from .._rng import Generators, counter_uniform, normal, stream_keys, uniform
+from .._rng import UNIFORM_BITS, UNIFORM_FLOOR, Generators, counter_uniform, normal, stream_keys, uniform
 from .color import per_sample
 
 EXACT_POISSON_BELOW = 64.0
@@ -44,19 +44,28 @@ _TABLE_LAMBDA_STEP = 1.0 / 32.0
 _TABLE_U_BINS = 2048
 # Poisson(h) terms kept when shifting a tabulated CDF by h < 1/32: P(B >= 7) < 1e-14.
 _SHIFT_TERMS = 7
+# Bracket width (counts) the sync-free finish's first window covers (98 % of ambiguous cells).
+_NARROW_SPAN = 4
 
 
 @functools.lru_cache(maxsize=8)
-def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """Tables for exact Poisson inversion below ``threshold``.
+def _poisson_table_arrays(threshold: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Tables for exact Poisson inversion below ``threshold`` (numpy, built once per threshold).
 
-    With ``lam_j = j * step``, ``u_m = m / M`` and ``X(u, lam) = min{k : F(k; lam) > u}``:
+    With ``lam_j = j * step``, the bin edges ``u_m = m / M`` (``u_0`` the smallest uniform
+    ``2**-25``, ``u_M`` the largest, ``1 - 2**-24``: see :func:`daynight_aug._rng.uniform`) and
+    ``X(u, lam) = min{k : F(k; lam) > u}``:
 
     * ``code[j, m]``, int16: ``X(u_m, lam_j)`` when it equals ``X(u_{m+1}, lam_{j+1})`` (then every
       ``(u, lam)`` in the cell has that value, since ``X`` is non-decreasing in both), else
       ``-1 - X(u_m, lam_j)`` (negative: the cell is ambiguous, its lower bracket encoded).
     * ``cdf[j, c] = F(c - 7; lam_j)``, float64: the CDF with ``_SHIFT_TERMS`` leading zeros, so
       ``F(k - i)`` for ``i <= _SHIFT_TERMS`` is a plain lookup.
+    * ``brackets``: for the sync-free finish, ``span`` (the largest ``X(u_{m+1}, lam_{j+1}) -
+      X(u_m, lam_j)`` of an ambiguous cell: how far a finish steps up), ``ambiguous`` (the
+      largest share of ambiguous cells in a row, which bounds the expected share of ambiguous
+      elements of any image) and ``wide`` (the same for cells spanning more than
+      :data:`_NARROW_SPAN`).
 
     ``F`` is scipy's Poisson CDF in float64.
     """
@@ -65,16 +74,31 @@ def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tenso
     k_max = int(threshold + 12 * math.sqrt(threshold) + 40)
     cdf = stats.poisson.cdf(np.arange(k_max)[None, :], lam[:, None])
     edges = np.arange(_TABLE_U_BINS + 1) / _TABLE_U_BINS
+    edges[0], edges[-1] = UNIFORM_FLOOR, 1.0 - 2.0**-UNIFORM_BITS
     inverse = np.stack([np.searchsorted(row, edges, side="right") for row in cdf])
-    inverse[:, -1] = k_max  # u -> 1 is never resolved by the table
     lower, upper = inverse[:-1, :-1], inverse[1:, 1:]
-    code = np.where(lower == upper, lower, -1 - lower).astype(np.int16)
+    ambiguous = lower != upper
+    code = np.where(ambiguous, -1 - lower, lower).astype(np.int16)
+    spans = np.where(ambiguous, upper - lower, 0)
+    brackets = {
+        "span": int(spans.max()),
+        "ambiguous": float(ambiguous.mean(axis=1).max()),
+        "wide": float((spans > _NARROW_SPAN).mean(axis=1).max()),
+    }
     padded = np.pad(cdf[:-1], ((0, 0), (_SHIFT_TERMS, 0)))
-    return torch.from_numpy(code).to(device), torch.from_numpy(padded).to(device)
+    return code, padded, brackets
 
 
-def _exact_poisson_finish(h, u, row, start, cdf_table) -> torch.Tensor:
-    """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements.
+@functools.lru_cache(maxsize=8)
+def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(code, cdf)`` of :func:`_poisson_table_arrays` as tensors on ``device``."""
+    code, cdf, _ = _poisson_table_arrays(threshold)
+    return torch.from_numpy(code).to(device), torch.from_numpy(cdf).to(device)
+
+
+def _exact_poisson_finish(h, u, row, start, cdf_table, width: int) -> torch.Tensor:
+    """Exact ``X = min{k >= start : F(k; lam) > u}`` for the (few) ambiguous elements, if it is
+    at most ``start + width`` (else ``start + width + 1``).
 
     ``lam = lam_j + h`` with ``0 <= h < 1/32``. Poisson(lam) is Poisson(lam_j) + Poisson(h), so
     ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)`` exactly; the terms ``i >= 7`` sum to less than
@@ -94,30 +118,18 @@ def _exact_poisson_finish(h, u, row, start, cdf_table) -> torch.Tensor:
         cdf_below += weight * flat.index_select(0, first - i - 1)
     pmf = cdf - cdf_below
     lam = row.double() * _TABLE_LAMBDA_STEP + h
-    return _step_up(start.double(), pmf, cdf, lam, u)
+    return _step_up(start.double(), pmf, cdf, lam, u, width)
 
 
-def _step_up(k, pmf, cdf, lam, u, width: int = 1) -> torch.Tensor:
-    """Smallest ``k' >= k`` with ``F(k') > u``, given ``pmf = P(k)`` and ``cdf = F(k)`` (float64).
-
-    Tests ``width`` further values at once with ``P(k + 1) = P(k) * lam / (k + 1)``; the few
-    elements that need more (``u`` far in the upper tail of its table cell) recurse with a window
-    eight times wider, so the number of rounds stays logarithmic.
-    """
+def _step_up(k, pmf, cdf, lam, u, width: int) -> torch.Tensor:
+    """Smallest ``k' >= k`` with ``F(k') > u`` if it is at most ``k + width``, else ``k + width + 1``,
+    given ``pmf = P(k)`` and ``cdf = F(k)`` (float64): the ``width`` further values are tested at
+    once with ``P(k + 1) = P(k) * lam / (k + 1)``."""
     steps = k[:, None] + torch.arange(1, width + 1, device=k.device, dtype=k.dtype)
     pmf_block = pmf[:, None] * torch.cumprod(lam[:, None] / steps, dim=1)
     cdf_block = cdf[:, None] + torch.cumsum(pmf_block, dim=1)
     below = (cdf_block <= u[:, None]).sum(1)
-    needs_step = cdf <= u
-    out = k + (below + 1) * needs_step
-    more = torch.nonzero(needs_step & (below == width)).squeeze(1)
-    if more.numel():
-        pick = functools.partial(torch.index_select, dim=0, index=more)
-        further = _step_up(
-            pick(k) + width, pick(pmf_block[:, -1]), pick(cdf_block[:, -1]), pick(lam), pick(u), width * 8
-        )
-        out.index_copy_(0, more, further)
-    return out
+    return k + (below + 1) * (cdf <= u)
 
 
 def check_exact_below(value, name: str = "exact_below") -> float:
@@ -174,20 +186,48 @@ def _poisson_from_uniform(lam: torch.Tensor, u: torch.Tensor, exact_below: float
     row = scaled.int()  # floor: scaled >= 0, and multiplying by 1/step = 32 is exact
     cell = (u * _TABLE_U_BINS).int().add_(row, alpha=width)
     code = code_table.view(-1).index_select(0, cell)
-    out = code.float()
-    ambiguous = torch.nonzero(code < 0).squeeze(1)
-    if ambiguous.numel():
-        pick = functools.partial(torch.index_select, dim=0, index=ambiguous)
-        start = -1 - pick(code).long()
-        row_a = pick(row).long()
-        h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
-        exact = _exact_poisson_finish(h, pick(u), row_a, start, cdf_table)
-        out.index_copy_(0, ambiguous, exact.float())
+    out = _finish_ambiguous(code.float(), code, row, scaled, u, cdf_table, float(exact_below))
     if any_gaussian:
         gaussian = _normal_quantile(u).mul_(torch.sqrt(lam)).add_(lam)
         # an arithmetic blend: torch.where with a data-dependent mask is ~4x slower on CPU
         out.add_(gaussian.sub_(out).mul_(lam >= exact_below))
     return out
+
+
+def _finish_ambiguous(out, code, row, scaled, u, cdf_table, exact_below: float) -> torch.Tensor:
+    """``out`` (float32 samples) with every element of an ambiguous table cell (``code < 0``)
+    finished exactly (:func:`_exact_poisson_finish`), with no host sync (none on CUDA).
+
+    Elements are gathered into buffers of fixed size (``torch.nonzero_static``) and finished in
+    windows of fixed width, so nothing depends on a count read back from the device: first every
+    ambiguous element, in a window of ``_NARROW_SPAN + 2`` counts; then those still short of
+    their value (cells of a wider bracket, about 2 %), from there in a window of the table's
+    largest bracket. A buffer holds ``n f + 8 sqrt(n f) + 64`` elements, ``f`` the table's
+    largest per-row share of such cells, which bounds the expected share of any image; it
+    overflows with probability below 1e-13 (Bernstein's inequality), and an overflow fails a device-side
+    assert: never a wrong sample. (The 2 in each width covers float64 rounding at a bracket end.)
+    """
+    _, _, brackets = _poisson_table_arrays(float(exact_below))
+    n = out.numel()
+    # one extra slot (n) in each: the writes of a buffer's padding entries go there
+    value = torch.cat([out, out.new_zeros(1)])
+    start = torch.cat([torch.where(code < 0, -1 - code.long(), code.long()), code.new_zeros(1, dtype=torch.long)])
+    pending = torch.cat([code < 0, code.new_zeros(1, dtype=torch.bool)])
+    for share, width in ((brackets["ambiguous"], _NARROW_SPAN + 2), (brackets["wide"], brackets["span"] + 2)):
+        capacity = min(n, int(math.ceil(n * share + 8.0 * math.sqrt(n * share) + 64)))
+        torch._assert_async(pending.sum() <= capacity, "daynight_aug: more ambiguous Poisson cells than expected")
+        index = torch.nonzero_static(pending[:n], size=capacity, fill_value=n).squeeze(1)
+        safe = torch.where(index < n, index, torch.zeros_like(index))
+        pick = functools.partial(torch.index_select, dim=0, index=safe)
+        row_a, begin = pick(row).long(), pick(start)
+        h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
+        k = _exact_poisson_finish(h, pick(u), row_a, begin, cdf_table, width)
+        done = k <= begin + width  # else the value lies beyond this window, at k or above
+        value.index_copy_(0, index, k.float())
+        start.index_copy_(0, index, k.long())
+        pending.index_copy_(0, index, ~done)
+    torch._assert_async(~pending[:n].any(), "daynight_aug: an ambiguous Poisson cell was left unfinished")
+    return value[:n]
 
 
 # Giles (2010), "Approximating the erfinv function" (GPU Computing Gems Jade, ch. 10): the

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import torch
 
+from ..._rng import UNIFORM_FLOOR
 from .. import noise as fn
 from ..noise import (
     _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM,
@@ -113,6 +114,7 @@ def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
     with ``cdf[j, c] > m / GUIDE_BINS``: where the search for ``u`` in bin ``m`` starts."""
     cdf = fn._poisson_tables(float(exact_below), torch.device("cpu"))[1].numpy()
     edges = np.arange(GUIDE_BINS) / GUIDE_BINS
+    edges[0] = UNIFORM_FLOOR  # the smallest uniform: bin 0 starts where F first exceeds it
     guide = np.stack([np.searchsorted(row, edges, side="right") for row in cdf]).astype(np.int16)
     assert guide.max() + 2 < cdf.shape[1]  # the search's three loads stay in the row
     return guide, cdf
