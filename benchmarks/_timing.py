@@ -67,10 +67,20 @@ def interleaved(fns: dict, seconds: float = 1.0, rounds: int = 7) -> dict:
     return {name: statistics.median(r) for name, r in rates.items()}
 
 
+# aten ops that read no data: views, allocations, and conversions that return their input
+_NO_PASS = {
+    "aten::alias", "aten::as_strided", "aten::detach", "aten::empty", "aten::empty_like", "aten::expand",
+    "aten::lift_fresh", "aten::permute", "aten::reshape", "aten::resolve_conj", "aten::resolve_neg",
+    "aten::select", "aten::slice", "aten::squeeze", "aten::t", "aten::transpose", "aten::unbind",
+    "aten::unsqueeze", "aten::view", "aten::movedim", "aten::numpy_T",
+}
+
+
 def passes_per_call(fn, pixels: int) -> tuple[int, int]:
     """``(aten ops, passes)`` of one ``fn()`` call from ``torch.profiler``: the top-level aten ops,
-    and those of them with an input of at least ``pixels`` elements (a pass over a full image
-    plane or more). A numba kernel is not an aten op: it is not counted (one fused pass each)."""
+    and those of them that read an input of at least ``pixels`` elements (a pass over a full
+    image plane or more; views, allocations and ``to``/``contiguous`` calls that copy nothing are
+    not passes). A numba kernel is not an aten op: it is not counted (one fused pass each)."""
     from torch.profiler import ProfilerActivity, profile
 
     fn()
@@ -79,8 +89,15 @@ def passes_per_call(fn, pixels: int) -> tuple[int, int]:
     events = [e for e in prof.events() if e.name.startswith("aten::")]
     ids = {id(e) for e in events}
     top = [e for e in events if e.cpu_parent is None or id(e.cpu_parent) not in ids or not e.cpu_parent.name.startswith("aten::")]
-    big = [e for e in top if any(math.prod(shape) >= pixels for shape in e.input_shapes if shape)]
-    return len(top), len(big)
+
+    def reads_data(e) -> bool:
+        if e.name in _NO_PASS:
+            return False
+        if e.name in ("aten::to", "aten::contiguous", "aten::clone") and not e.cpu_children:
+            return False  # returned its input
+        return any(math.prod(shape) >= pixels for shape in e.input_shapes if shape)
+
+    return len(top), sum(reads_data(e) for e in top)
 
 
 def load_average() -> str:

@@ -8,7 +8,9 @@ threads, the ratio of each row to Albumentations ShotNoise and ISONoise, and the
 each (tables, numba JIT). ImagingNoise runs on float32 (3, H, W) tensors, Albumentations on uint8
 HWC arrays (what each is normally fed); "torch path" is the same ImagingNoise with the fused CPU
 kernel switched off (``DAYNIGHT_AUG_KERNELS=0``). The input is the demo photo resized to each size
-(noise cost depends on brightness: dark pixels take the exact Poisson path).
+(noise cost depends on brightness: dark pixels take the exact Poisson path). Each size's first
+table is followed by the aten ops and full-image passes of one call (``_timing.passes_per_call``;
+the fused kernel itself is one pass that torch does not see).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import os
 
 import torch
 
-from _timing import demo_inputs, interleaved, load_average, print_table, set_threads, start
+from _timing import demo_inputs, interleaved, load_average, passes_per_call, print_table, set_threads, start
 
 from daynight_aug import ImagingNoise
 from daynight_aug.functional import kernels
@@ -55,6 +57,10 @@ def main() -> None:
             }, args.seconds)
             reference = {"ShotNoise": rates["albumentations ShotNoise (uint8)"], "ISONoise": rates["albumentations ISONoise (uint8)"]}
             print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), reference)
+            if threads == args.threads[0]:
+                for name, fn in (("fused kernel", lambda: p_tl(tensor, generator=g)), ("torch path", lambda: torch_path(p_tl, tensor, g))):
+                    ops, passes = passes_per_call(fn, h * w)
+                    print(f"  ImagingNoise P+TL, {name}: {ops} aten ops, {passes} of them full-image passes per call")
 
 
 if __name__ == "__main__":
