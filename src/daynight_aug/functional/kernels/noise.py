@@ -66,7 +66,7 @@ def normal_quantile_(u, w, out):
         out[i] = (p if v < _TAIL_FROM else q) * (u[i] * np.float32(2.0) - np.float32(1.0))
 
 
-@jit
+@jit(error_model="numpy")  # lets the division by lam vectorise
 def tukey_quantile_(u, lam, a, b, out):
     """``out = (u**lam - (1 - u)**lam) / lam`` (``noise._tukey_lambda_quantile``; the logistic
     for ``|lam| < 1e-6``) over float32 arrays; ``a``, ``b`` scratch. ``1 - u`` is exact on the
@@ -162,7 +162,7 @@ def poisson_finish(lam, u, column, cdf, columns):
     return np.float32(k)
 
 
-@jit
+@jit(error_model="numpy")  # lets the division by k vectorise
 def shot_noise_(value, u, k, exact_below, guide, cdf, columns, work, index):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
