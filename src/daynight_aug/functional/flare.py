@@ -17,18 +17,40 @@ Every function is pure and batched: per-sample parameters are ``(B,)`` tensors, 
 from __future__ import annotations
 
 import functools
+import math
 
+import cv2
 import kornia
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from .._checks import POSITIVE, check_parameter
+from . import kernels
 from .color import per_sample, safe_pow
 
 BANK_GAMMA = 2.2
 # Rec. 709 / sRGB luminance weights of linear RGB.
 LUMA = (0.2126, 0.7152, 0.0722)
+# Gaussian taps below this are dropped by the CPU blur: they change no float32 sum of light
+# values, but as denormal products they make the convolution several times slower.
+BLUR_TAP_FLOOR = 1e-30
+
+
+def cpu_kernels(*tensors):
+    """:mod:`.kernels.flare` if every tensor is float32 on the CPU and the kernels are enabled
+    (:func:`.kernels.enabled`), else None: then the torch ops run (CUDA, other dtypes,
+    ``DAYNIGHT_AUG_KERNELS=0``, a failed kernel), the reference of the CPU path's tests.
+
+    The CPU path: fused numba kernels for Eq. 4, the exposure meter and the light-source
+    preparation, ``cv2.warpAffine`` within each light's box for the placement, and a separable
+    blur without denormal taps.
+    """
+    if kernels.enabled() and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors):
+        from .kernels import flare as kernel  # imported here: it imports this module
+
+        return kernel
+    return None
 
 
 def _luma(x: torch.Tensor) -> torch.Tensor:
@@ -68,9 +90,13 @@ def tint_light_source(light: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
 
     ``out = Y(light) * rgb / Y(rgb)``: the luminance of the result equals the input's.
     """
-    rgb = rgb.to(light)
+    return _luma(light) * tint_scale(rgb.to(light)).reshape(-1, 3, 1, 1)
+
+
+def tint_scale(rgb: torch.Tensor) -> torch.Tensor:
+    """``rgb / Y(rgb)`` (B, 3): what :func:`tint_light_source` multiplies a luminance by."""
     y_rgb = (rgb * torch.tensor(LUMA, dtype=rgb.dtype, device=rgb.device)).sum(-1).clamp(min=1e-6)
-    return _luma(light) * (rgb / y_rgb[:, None]).reshape(-1, 3, 1, 1)
+    return rgb / y_rgb[:, None]
 
 
 def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None) -> torch.Tensor:
@@ -86,7 +112,32 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
     size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
     if size < 3:
         return light
+    if cpu_kernels(light) is not None:
+        return _blur_separable_cv2(light, sigma.tolist(), size)
     return kornia.filters.gaussian_blur2d(light, (size, size), torch.stack([sigma, sigma], 1), border_type="constant")
+
+
+def gaussian_taps(sigma: float, size: int) -> np.ndarray:
+    """The normalised 1-D Gaussian of ``sigma`` px over ``size`` taps (kornia's kernel), float32,
+    with the taps below :data:`BLUR_TAP_FLOOR` dropped from both ends (never the centre)."""
+    x = np.arange(size, dtype=np.float64) - size // 2
+    taps = np.exp(-(x**2) / (2 * sigma**2))
+    taps /= taps.sum()
+    keep = int(np.count_nonzero(taps[size // 2 :] >= BLUR_TAP_FLOOR))
+    return taps[size // 2 - keep + 1 : size // 2 + keep].astype(np.float32)
+
+
+def _blur_separable_cv2(light: torch.Tensor, sigma: list[float], size: int) -> torch.Tensor:
+    """:func:`blur_light_source` on CPU: each plane filtered by ``cv2.sepFilter2D`` with its
+    sample's :func:`gaussian_taps` (zero border), so no denormal tap is ever multiplied."""
+    src = light.contiguous().numpy()
+    out = torch.empty(light.shape)
+    target = out.numpy()
+    for i, s in enumerate(sigma):
+        taps = gaussian_taps(s, size)
+        for c in range(src.shape[1]):
+            cv2.sepFilter2D(src[i, c], -1, taps, taps, dst=target[i, c], borderType=cv2.BORDER_CONSTANT)
+    return out
 
 
 def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:
@@ -121,16 +172,82 @@ def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:
     return grid
 
 
-def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size, image_size) -> torch.Tensor:
+def place_light_sources(lights, owner, center_xy, side, angle, flip, batch_size, image_size, source=None) -> torch.Tensor:
     """``sum_i ss(L, s_F, p_i)`` per image: (B, 3, H, W) of the placed, summed light sources.
 
     ``lights`` (M, 3, S, S) is the (already encoded) light-source image of each placed light and
-    ``owner`` (M,) long the image it belongs to. Bilinear resampling; outside the square is 0.
+    ``owner`` (M,) long the image it belongs to; or, with ``source`` (M,) long, light ``m`` is
+    ``lights[source[m]]`` (one light source shared by several lights, not copied). Bilinear
+    resampling; outside the square is 0.
+
+    On the CPU path (:func:`cpu_kernels`) each light is warped by ``cv2.warpAffine`` within its
+    :func:`placement_boxes` only (the sampling of ``grid_sample`` on :func:`placement_grid` to
+    within 2e-5: OpenCV quantises the sampling position to 1/32 px); elsewhere, one whole-frame
+    ``grid_sample`` per light.
     """
+    if cpu_kernels(lights) is not None:
+        return _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, image_size, source)
+    if source is not None:
+        lights = lights.index_select(0, source)
     grid = placement_grid(center_xy, side, angle, flip, image_size)
     placed = F.grid_sample(lights, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
     out = torch.zeros(batch_size, 3, *image_size, dtype=placed.dtype, device=placed.device)
     return out.index_add_(0, owner, placed)
+
+
+def placement_boxes(center_xy, side, angle, source_size: int, image_size) -> np.ndarray:
+    """Pixel box ``(y0, y1, x0, x1)`` (half-open, clipped to the frame) of each placed light, (M, 4).
+
+    Every output pixel that :func:`place_light_sources` can make non-zero lies inside: the
+    rotated square of half-side ``side / 2`` grown by the bilinear support (half a source pixel,
+    ``side / (2 source_size)``) and one pixel of margin. A light outside the frame gets an empty box.
+    """
+    h, w = image_size
+    cx, cy = np.asarray(center_xy.tolist(), dtype=np.float64).reshape(-1, 2).T
+    half = np.asarray(side.tolist(), dtype=np.float64) / 2 * (1 + 1 / source_size)
+    turn = np.asarray(angle.tolist(), dtype=np.float64)
+    reach = half * (np.abs(np.cos(turn)) + np.abs(np.sin(turn))) + 1
+    y0, y1 = np.clip(np.floor(cy - reach), 0, h), np.clip(np.ceil(cy + reach), 0, h)
+    x0, x1 = np.clip(np.floor(cx - reach), 0, w), np.clip(np.ceil(cx + reach), 0, w)
+    return np.stack([y0, y1, x0, x1], 1).astype(np.int64)
+
+
+def _placement_matrix(cx: float, cy: float, side: float, angle: float, flip: bool, size: int, x0: int, y0: int) -> np.ndarray:
+    """The 2x3 map from box pixel ``(x, y)`` to source pixel: :func:`placement_grid`'s
+    normalised coordinate ``g`` at the pixel centre ``(x0 + x + 0.5, y0 + y + 0.5)``, taken to
+    ``grid_sample``'s pixel coordinate ``((g + 1) size - 1) / 2`` (``align_corners=False``)."""
+    k = size / side  # source pixels per output pixel, i.e. (size / 2) / half
+    mirror = -1.0 if flip else 1.0
+    cos, sin = math.cos(angle), math.sin(angle)
+    rows = np.array([[mirror * cos, mirror * sin], [-sin, cos]]) * k
+    offset = rows @ np.array([x0 + 0.5 - cx, y0 + 0.5 - cy]) + (size - 1) / 2
+    return np.concatenate([rows, offset[:, None]], 1)
+
+
+def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, image_size, source=None) -> torch.Tensor:
+    """:func:`place_light_sources` on CPU: ``cv2.warpAffine`` of each plane within the light's
+    box, straight into the output where no earlier light of that image reached, else added."""
+    size = lights.shape[-1]
+    out = torch.zeros(batch_size, 3, *image_size)
+    target, planes = out.numpy(), lights.contiguous().numpy()
+    boxes = placement_boxes(center_xy, side, angle, size, image_size)
+    source = owner.new_tensor(range(len(owner))) if source is None else source
+    drawn: list[list] = [[] for _ in range(batch_size)]  # the boxes filled so far, per image
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    params = zip(owner.tolist(), source.tolist(), center_xy.tolist(), side.tolist(), angle.tolist(), flip.tolist(), boxes.tolist())
+    for b, m, (cx, cy), s, a, f, (y0, y1, x0, x1) in params:
+        if y1 <= y0 or x1 <= x0:
+            continue
+        matrix = _placement_matrix(cx, cy, s, a, f, size, x0, y0)
+        overlaps = any(y0 < q1 and q0 < y1 and x0 < r1 and r0 < x1 for q0, q1, r0, r1 in drawn[b])
+        for c in range(3):
+            region = target[b, c, y0:y1, x0:x1]
+            if overlaps:
+                region += cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+            else:  # the region is still zero
+                cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), dst=region, flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        drawn[b].append((y0, y1, x0, x1))
+    return out
 
 
 def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False, exposure=None) -> torch.Tensor:
@@ -144,7 +261,13 @@ def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False, expo
     fills the headroom above the darkened image smoothly instead of turning flat white.
     ``exposure`` (B,), optional, multiplies the whole linear frame (the camera's exposure)
     before the roll-off or clip.
+
+    On the CPU path (:func:`cpu_kernels`) one fused pass; the powers only where light is added.
     """
+    kernel = cpu_kernels(image, light_sum)
+    out = None if kernel is None else kernel.composite(image, light_sum, darken, gamma, rolloff, exposure)
+    if out is not None:
+        return out
     base = safe_pow(image * per_sample(darken, image), gamma)
     if exposure is not None:
         e = per_sample(exposure, image)
@@ -162,9 +285,13 @@ def auto_exposure(image, light_sum, darken, gamma, target) -> torch.Tensor:
     camera's gain is limited) and one flooded by its lights is darkened as an auto-exposure
     does. Each sample is metered on its own (a batch equals its samples bit for bit).
     """
-    linear = (safe_pow(image * per_sample(darken, image), gamma) + light_sum).clamp(max=1.0)
-    luma = _luma(linear)
-    mean = torch.stack([luma[i].double().mean() for i in range(luma.shape[0])]).to(image.dtype)
+    kernel = cpu_kernels(image, light_sum)
+    mean = None if kernel is None else kernel.meter(image, light_sum, darken, gamma)
+    if mean is None:
+        linear = (safe_pow(image * per_sample(darken, image), gamma) + light_sum).clamp(max=1.0)
+        luma = _luma(linear)
+        mean = torch.stack([luma[i].double().mean() for i in range(luma.shape[0])])
+    mean = mean.to(image.dtype)
     return torch.clamp(torch.as_tensor(target, dtype=image.dtype, device=image.device) / mean.clamp(min=1e-12), max=1.0)
 
 
@@ -182,6 +309,10 @@ def soft_add(base: torch.Tensor, excess: torch.Tensor) -> torch.Tensor:
 
 def encode_light_source(light: torch.Tensor, gamma) -> torch.Tensor:
     """Bank linear light (``E ** 2.2``) -> the paper's ``L_S ** g_f``, i.e. ``L ** (g_f / 2.2)``."""
+    kernel = cpu_kernels(light)
+    encoded = None if kernel is None or light.ndim != 4 else kernel.encode(light, gamma)
+    if encoded is not None:
+        return encoded
     return safe_pow(light, per_sample(gamma, light) / BANK_GAMMA, floor=1e-12) * (light > 0)
 
 

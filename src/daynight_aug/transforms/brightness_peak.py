@@ -405,13 +405,20 @@ class BrightnessPeak(RandomTransform):
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
-        copies = [self._working_copy(int(i), device) for i in params.light_index.tolist()]
-        lights = torch.stack([light for light, _ in copies])
+        copies = [self._working_copy(i, device) for i in params.light_index.tolist()]
         mean_luma = torch.stack([luma for _, luma in copies])
-        lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)
-        if bool(params.tinted.any()):
-            tint = fn.tint_light_source(lights, fn.cct_to_rgb(params.cct).to(device))
-            lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), tint, lights)
+        tinted = bool(params.tinted.any())
+        rgb = fn.cct_to_rgb(params.cct).to(device) if tinted else None
+        kernel = fn.cpu_kernels(copies[0][0])
+        lights = None
+        if kernel is not None:  # adjust and tint fused (functional.kernels.flare.prepare_light_)
+            tint = torch.where(params.tinted[:, None], fn.tint_scale(rgb), math.nan) if tinted else None
+            lights = kernel.prepare_lights([light for light, _ in copies], mean_luma, params.brightness, params.contrast, params.saturation, tint)
+        if lights is None:
+            lights = torch.stack([light for light, _ in copies])
+            lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)
+            if tinted:
+                lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
         largest = max(self.blur_range[1], float(params.blur_sigma.max()))  # batch-independent kernel
         return fn.blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)
@@ -426,7 +433,7 @@ class BrightnessPeak(RandomTransform):
         owner, slot = torch.nonzero(params.light_mask, as_tuple=True)
         centres = params.light_xy[owner, slot] * torch.tensor([w, h], dtype=image.dtype, device=image.device)
         light_sum = fn.place_light_sources(
-            encoded.index_select(0, owner),
+            encoded,
             owner,
             centres,
             side=params.scale[owner] * max(h, w),
@@ -434,6 +441,7 @@ class BrightnessPeak(RandomTransform):
             flip=params.flip[owner],
             batch_size=b,
             image_size=(h, w),
+            source=owner,  # every light of an image is its one light source
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:

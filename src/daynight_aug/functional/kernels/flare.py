@@ -1,0 +1,264 @@
+"""Paper Eq. 4 and the light-source preparation of BrightnessPeak, fused per row (numba).
+
+The math of :mod:`daynight_aug.functional.flare`'s torch ops, in float32, with ``log`` and
+``exp`` from :mod:`.fastmath` (vectorised). Each kernel walks contiguous rows through small
+row buffers, so every pass over a row stays in the L1 cache and LLVM vectorises it.
+
+Eq. 4 (:func:`composite_`) computes the powers only where light is added: on a row, between
+its first and its last pixel with light. Elsewhere the composite reduces to the darkened image,
+``min(max(max(s_d I, f) e ** (1 / g), f ** (1 / g)), 1)`` with ``f`` the pow floor
+(``color.POW_FLOOR``) and ``e`` the exposure: no power at all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..color import POW_FLOOR
+from ..flare import BANK_GAMMA, LUMA
+from . import jit, run
+from .fastmath import exp_, log_
+
+_FLOOR = np.float32(POW_FLOOR)
+_ENCODE_FLOOR = np.float32(1e-12)  # flare.encode_light_source's floor
+_HEADROOM_FLOOR = np.float32(1e-6)  # flare.soft_add's
+_EXPM1_TAYLOR_BELOW = np.float32(0.01)  # 1 - exp(-z) by its series below: no cancellation
+_LUMA = tuple(np.float32(w) for w in LUMA)
+_ONE = np.float32(1.0)
+_HALF, _SIXTH, _TWENTY_FOURTH = np.float32(0.5), np.float32(1.0 / 6.0), np.float32(1.0 / 24.0)
+_ZERO = np.float32(0.0)
+
+
+@jit
+def _lit_span(light):
+    """``(first, stop)``: the first pixel of the row ``light`` with light and one past the last
+    (``(n, n)`` for a row without light)."""
+    n = light.size
+    first = 0
+    while first < n and light[first] == _ZERO:
+        first += 1
+    stop = n
+    while stop > first and light[stop - 1] == _ZERO:
+        stop -= 1
+    return first, stop
+
+
+@jit
+def _power_(x, exponent, scratch, out):
+    """``out = max(x, 1e-8) ** exponent`` as ``exp(exponent log x)`` (``color.safe_pow``) over
+    float32 rows, ``scratch`` and ``out`` at least as long as ``x`` (``out`` may be ``x``)."""
+    n = x.size
+    work, dst = scratch[:n], out[:n]
+    for i in range(n):
+        work[i] = max(x[i], _FLOOR)
+    log_(work, dst)
+    for i in range(n):
+        work[i] = dst[i] * exponent
+    exp_(work, dst)
+
+
+@jit
+def _soft_add_(base, excess, scratch, out):
+    """``out = base + h (1 - exp(-excess / h))``, ``h = max(1 - base, 1e-6)`` (``flare.soft_add``),
+    ``1 - exp(-z)`` by its Taylor series where ``z < 0.01``; ``scratch`` and ``out`` at least as
+    long as ``base``."""
+    n = base.size
+    work, dst = scratch[:n], out[:n]
+    for i in range(n):
+        work[i] = -excess[i] / max(_ONE - base[i], _HEADROOM_FLOOR)
+    exp_(work, dst)
+    for i in range(n):
+        h = max(_ONE - base[i], _HEADROOM_FLOOR)
+        z = -work[i]
+        series = z * (_ONE - z * (_HALF - z * (_SIXTH - z * _TWENTY_FOURTH)))
+        dst[i] = base[i] + h * (series if z < _EXPM1_TAYLOR_BELOW else _ONE - dst[i])
+
+
+@jit
+def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
+    """Paper Eq. 4 on ``image`` and ``light`` (B, C, H, W) float32 into ``out`` (same shape).
+
+    ``out = clip(((s_d I) ** g e + roll(light e)) ** (1 / g), 0, 1)`` per element, ``roll`` the
+    soft add of ``flare.soft_add`` when ``rolloff`` else a plain sum, with per-sample float32
+    ``darken`` (s_d), ``gamma`` (g), ``inv_gamma`` (``float32(1 / g)``) and ``exposure`` (e).
+    Outside each row's lit span (:func:`_lit_span`) the closed form of the module docstring.
+    """
+    batch, channels, height, width = image.shape
+    base = np.empty(width, np.float32)
+    added = np.empty(width, np.float32)
+    scratch = np.empty(width, np.float32)
+    linear = np.empty(width, np.float32)
+    for b in range(batch):
+        d, g, inv_g, e = darken[b], gamma[b], inv_gamma[b], exposure[b]
+        scale = np.float32(e ** inv_g)  # (x ** g e) ** (1 / g) = x e ** (1 / g)
+        floor_out = np.float32(_FLOOR ** inv_g)
+        for c in range(channels):
+            for y in range(height):
+                row, lit, dst = image[b, c, y], light[b, c, y], out[b, c, y]
+                for x in range(width):
+                    dst[x] = min(max(max(row[x] * d, _FLOOR) * scale, floor_out), _ONE)
+                first, stop = _lit_span(lit)
+                n = stop - first
+                if n == 0:
+                    continue
+                for i in range(n):
+                    linear[i] = row[first + i] * d
+                    added[i] = lit[first + i] * e
+                _power_(linear[:n], g, scratch, base)
+                for i in range(n):
+                    base[i] *= e
+                if rolloff:
+                    _soft_add_(base[:n], added[:n], scratch, linear)
+                else:
+                    for i in range(n):
+                        linear[i] = base[i] + added[i]
+                _power_(linear[:n], inv_g, scratch, base)
+                for i in range(n):
+                    dst[first + i] = min(max(base[i], _ZERO), _ONE)
+
+
+@jit
+def meter_(image, light, darken, gamma, sums):
+    """Add to ``sums[b]`` (float64) the luminance-weighted sum over pixels of
+    ``min((s_d I) ** g + light, 1)`` (``flare.auto_exposure``'s meter, before the mean)."""
+    batch, channels, height, width = image.shape
+    base = np.empty(width, np.float32)
+    scratch = np.empty(width, np.float32)
+    for b in range(batch):
+        d, g = darken[b], gamma[b]
+        for c in range(channels):
+            total = 0.0
+            for y in range(height):
+                row, lit = image[b, c, y], light[b, c, y]
+                for x in range(width):
+                    base[x] = row[x] * d
+                _power_(base, g, scratch, base)
+                part = _ZERO
+                for x in range(width):
+                    part += min(base[x] + lit[x], _ONE)
+                total += part
+            sums[b] += _LUMA[c] * total
+
+
+@jit
+def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tinted, tint):
+    """``flare.adjust_light_source`` then, if ``tinted``, ``flare.tint_light_source`` (``tint``
+    (3,) float32 the colour over its luminance, ``rgb / Y(rgb)``) of one (3, S, S) light source
+    into ``out`` (3, S, S); scalar float32 factors, ``mean_luma`` before the brightness."""
+    channels, height, width = source.shape
+    bright, c, s = brightness, contrast, saturation
+    shift = (_ONE - c) * bright * mean_luma
+    for y in range(height):
+        r, g, b = source[0, y], source[1, y], source[2, y]
+        r_out, g_out, b_out = out[0, y], out[1, y], out[2, y]
+        for x in range(width):
+            xr = c * (r[x] * bright) + shift
+            xg = c * (g[x] * bright) + shift
+            xb = c * (b[x] * bright) + shift
+            luma = (_ONE - s) * (_LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb)
+            xr = max(s * xr + luma, _ZERO)
+            xg = max(s * xg + luma, _ZERO)
+            xb = max(s * xb + luma, _ZERO)
+            if tinted:
+                luma = _LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb
+                xr, xg, xb = luma * tint[0], luma * tint[1], luma * tint[2]
+            r_out[x], g_out[x], b_out[x] = xr, xg, xb
+
+
+@jit
+def encode_(light, out, exponent):
+    """``out = max(x, 1e-12) ** exponent`` where ``x > 0``, else 0 (``flare.encode_light_source``)
+    over a flat float32 array, in chunks that stay in the L1 cache."""
+    chunk = 2048
+    scratch = np.empty(chunk, np.float32)
+    values = np.empty(chunk, np.float32)
+    for start in range(0, light.size, chunk):
+        n = min(chunk, light.size - start)
+        x = light[start : start + n]
+        for i in range(n):
+            scratch[i] = max(x[i], _ENCODE_FLOOR)
+        log_(scratch[:n], values)
+        for i in range(n):
+            scratch[i] = values[i] * exponent
+        exp_(scratch[:n], values)
+        dst = out[start : start + n]
+        for i in range(n):
+            dst[i] = values[i] if x[i] > _ZERO else _ZERO
+
+
+def per_sample_array(value, batch: int) -> np.ndarray | None:
+    """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
+    t = torch.as_tensor(value, dtype=torch.float32)
+    if t.ndim == 0:
+        t = t.expand(batch)
+    if t.shape != (batch,):
+        return None
+    return t.contiguous().numpy()
+
+
+def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> torch.Tensor | None:
+    """:func:`composite_` on CPU float32 (B, C, H, W) tensors (``flare.composite_gamma``'s
+    arguments); None where it does not apply (per-sample values of another shape, a light sum
+    of another shape) or the kernel failed."""
+    b = image.shape[0]
+    if image.ndim != 4 or light_sum.shape != image.shape:
+        return None
+    exposure = 1.0 if exposure is None else exposure
+    d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
+    if d is None or g is None or e is None:
+        return None
+    inv_g = (1.0 / torch.from_numpy(g)).numpy()  # as the torch path rounds it
+    image, light_sum = image.contiguous(), light_sum.contiguous()
+    out = torch.empty_like(image)
+    done = run(composite_, image.numpy(), light_sum.numpy(), out.numpy(), d, g, inv_g, e, bool(rolloff))
+    return out if done else None
+
+
+def meter(image, light_sum, darken, gamma) -> torch.Tensor | None:
+    """The mean metered luminance (B,) float64 of ``flare.auto_exposure`` by :func:`meter_`, or None
+    (as :func:`composite`)."""
+    b = image.shape[0]
+    d, g = per_sample_array(darken, b), per_sample_array(gamma, b)
+    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape or d is None or g is None:
+        return None
+    sums = np.zeros(b, np.float64)
+    done = run(meter_, image.contiguous().numpy(), light_sum.contiguous().numpy(), d, g, sums)
+    return torch.from_numpy(sums / (image.shape[-2] * image.shape[-1])) if done else None
+
+
+def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=None) -> torch.Tensor | None:
+    """:func:`prepare_light_` of each ``sources[i]`` (3, S, S) into a (B, 3, S, S) tensor;
+    ``tint`` (B, 3) ``rgb / Y(rgb)`` with NaN rows for untinted samples, or None. None where
+    the kernel failed."""
+    b = len(sources)
+    factors = [per_sample_array(v, b) for v in (mean_luma, brightness, contrast, saturation)]
+    if any(f is None for f in factors):
+        return None
+    tint = np.full((b, 3), np.nan, np.float32) if tint is None else tint.float().contiguous().numpy()
+    out = torch.empty(b, *sources[0].shape)
+    target = out.numpy()
+    for i, source in enumerate(sources):
+        tinted = not np.isnan(tint[i, 0])
+        luma, bright, c, s = (float(f[i]) for f in factors)
+        if not run(prepare_light_, source.contiguous().numpy(), target[i], np.float32(luma), np.float32(bright),
+                   np.float32(c), np.float32(s), tinted, tint[i]):
+            return None
+    return out
+
+
+def encode(light, gamma) -> torch.Tensor | None:
+    """``flare.encode_light_source`` of a CPU float32 (B, 3, S, S) tensor by :func:`encode_`,
+    or None (as :func:`composite`)."""
+    b = light.shape[0]
+    g = per_sample_array(gamma, b)
+    if g is None:
+        return None
+    exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
+    light = light.contiguous()
+    out = torch.empty_like(light)
+    source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
+    for i in range(b):
+        if not run(encode_, source[i], target[i], exponent[i]):
+            return None
+    return out
