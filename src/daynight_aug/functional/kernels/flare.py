@@ -59,20 +59,49 @@ def _power_(x, exponent, scratch, out):
 
 
 @jit
-def _soft_add_(base, excess, scratch, out):
-    """``out = base + h (1 - exp(-excess / h))``, ``h = max(1 - base, 1e-6)`` (``flare.soft_add``),
-    ``1 - exp(-z)`` by its Taylor series where ``z < 0.01``; ``scratch`` and ``out`` at least as
-    long as ``base``."""
-    n = base.size
-    work, dst = scratch[:n], out[:n]
+def _compose_span_(row, lit, dst, d, g, inv_g, e, rolloff, work, power, headroom, linear):
+    """Eq. 4 (:func:`composite_`) on one lit span: ``row`` (I), ``lit`` (light) and ``dst`` of
+    equal length; ``work``, ``power``, ``headroom``, ``linear`` row buffers at least as long.
+
+    The roll-off ``b + h (1 - exp(-x / h))``, ``h = max(1 - b, 1e-6)`` (``flare.soft_add``),
+    takes ``1 - exp(-z)`` from its Taylor series where ``z < 0.01`` (no cancellation).
+    """
+    n = row.size
+    work, power, headroom, linear = work[:n], power[:n], headroom[:n], linear[:n]
     for i in range(n):
-        work[i] = -excess[i] / max(_ONE - base[i], _HEADROOM_FLOOR)
-    exp_(work, dst)
+        work[i] = max(row[i] * d, _FLOOR)
+    log_(work, power)
     for i in range(n):
-        h = max(_ONE - base[i], _HEADROOM_FLOOR)
-        z = -work[i]
-        series = z * (_ONE - z * (_HALF - z * (_SIXTH - z * _TWENTY_FOURTH)))
-        dst[i] = base[i] + h * (series if z < _EXPM1_TAYLOR_BELOW else _ONE - dst[i])
+        work[i] = power[i] * g
+    exp_(work, power)  # (s_d I) ** g
+    if rolloff:
+        for i in range(n):
+            base = power[i] * e
+            h = max(_ONE - base, _HEADROOM_FLOOR)
+            power[i], headroom[i] = base, h
+            work[i] = -(lit[i] * e) / h
+        exp_(work, linear)
+        for i in range(n):
+            z = -work[i]
+            series = z * (_ONE - z * (_HALF - z * (_SIXTH - z * _TWENTY_FOURTH)))
+            rise = series if z < _EXPM1_TAYLOR_BELOW else _ONE - linear[i]
+            work[i] = max(power[i] + headroom[i] * rise, _FLOOR)
+    else:
+        for i in range(n):
+            work[i] = max(power[i] * e + lit[i] * e, _FLOOR)
+    log_(work, linear)
+    for i in range(n):
+        work[i] = linear[i] * inv_g
+    exp_(work, linear)
+    for i in range(n):
+        dst[i] = min(max(linear[i], _ZERO), _ONE)
+
+
+@jit
+def _darkened_(row, dst, d, scale, floor_out):
+    """Eq. 4 without light: ``dst = min(max(max(s_d I, 1e-8) scale, floor_out), 1)`` (module docstring)."""
+    for x in range(row.size):
+        dst[x] = min(max(max(row[x] * d, _FLOOR) * scale, floor_out), _ONE)
 
 
 @jit
@@ -85,9 +114,9 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
     Outside each row's lit span (:func:`_lit_span`) the closed form of the module docstring.
     """
     batch, channels, height, width = image.shape
-    base = np.empty(width, np.float32)
-    added = np.empty(width, np.float32)
-    scratch = np.empty(width, np.float32)
+    work = np.empty(width, np.float32)
+    power = np.empty(width, np.float32)
+    headroom = np.empty(width, np.float32)
     linear = np.empty(width, np.float32)
     for b in range(batch):
         d, g, inv_g, e = darken[b], gamma[b], inv_gamma[b], exposure[b]
@@ -96,26 +125,11 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
         for c in range(channels):
             for y in range(height):
                 row, lit, dst = image[b, c, y], light[b, c, y], out[b, c, y]
-                for x in range(width):
-                    dst[x] = min(max(max(row[x] * d, _FLOOR) * scale, floor_out), _ONE)
                 first, stop = _lit_span(lit)
-                n = stop - first
-                if n == 0:
-                    continue
-                for i in range(n):
-                    linear[i] = row[first + i] * d
-                    added[i] = lit[first + i] * e
-                _power_(linear[:n], g, scratch, base)
-                for i in range(n):
-                    base[i] *= e
-                if rolloff:
-                    _soft_add_(base[:n], added[:n], scratch, linear)
-                else:
-                    for i in range(n):
-                        linear[i] = base[i] + added[i]
-                _power_(linear[:n], inv_g, scratch, base)
-                for i in range(n):
-                    dst[first + i] = min(max(base[i], _ZERO), _ONE)
+                _darkened_(row[:first], dst[:first], d, scale, floor_out)
+                _darkened_(row[stop:], dst[stop:], d, scale, floor_out)
+                if stop > first:
+                    _compose_span_(row[first:stop], lit[first:stop], dst[first:stop], d, g, inv_g, e, rolloff, work, power, headroom, linear)
 
 
 @jit
@@ -169,22 +183,24 @@ def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tin
 @jit
 def encode_(light, out, exponent):
     """``out = max(x, 1e-12) ** exponent`` where ``x > 0``, else 0 (``flare.encode_light_source``)
-    over a flat float32 array, in chunks that stay in the L1 cache."""
-    chunk = 2048
-    scratch = np.empty(chunk, np.float32)
-    values = np.empty(chunk, np.float32)
-    for start in range(0, light.size, chunk):
-        n = min(chunk, light.size - start)
-        x = light[start : start + n]
+    over float32 rows (R, S): the powers only on each row's lit span (:func:`_lit_span`)."""
+    rows, width = light.shape
+    work = np.empty(width, np.float32)
+    values = np.empty(width, np.float32)
+    for r in range(rows):
+        x, dst = light[r], out[r]
+        first, stop = _lit_span(x)
+        dst[:first] = _ZERO
+        dst[stop:] = _ZERO
+        n = stop - first
         for i in range(n):
-            scratch[i] = max(x[i], _ENCODE_FLOOR)
-        log_(scratch[:n], values)
+            work[i] = max(x[first + i], _ENCODE_FLOOR)
+        log_(work[:n], values[:n])
         for i in range(n):
-            scratch[i] = values[i] * exponent
-        exp_(scratch[:n], values)
-        dst = out[start : start + n]
+            work[i] = values[i] * exponent
+        exp_(work[:n], values[:n])
         for i in range(n):
-            dst[i] = values[i] if x[i] > _ZERO else _ZERO
+            dst[first + i] = values[i] if x[first + i] > _ZERO else _ZERO
 
 
 def per_sample_array(value, batch: int) -> np.ndarray | None:
@@ -257,7 +273,7 @@ def encode(light, gamma) -> torch.Tensor | None:
     exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
     light = light.contiguous()
     out = torch.empty_like(light)
-    source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
+    source, target = light.numpy().reshape(b, -1, light.shape[-1]), out.numpy().reshape(b, -1, light.shape[-1])
     for i in range(b):
         if not run(encode_, source[i], target[i], exponent[i]):
             return None
