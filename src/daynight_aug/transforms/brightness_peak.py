@@ -401,7 +401,13 @@ class BrightnessPeak(RandomTransform):
             "light_xy": FINITE, "light_depth_fraction": UNIT,
             "metric_scale": NON_NEGATIVE, "light_position": FINITE,
         }
-        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
+        # one check per interval over its fields at once; the per-field check names a culprit
+        groups: dict[Interval, list[torch.Tensor]] = {}
+        for field, interval in intervals.items():
+            groups.setdefault(interval, []).append(getattr(params, field).reshape(-1))
+        flags = torch.stack([interval.holds(torch.cat(values)).all() for interval, values in groups.items()])
+        if not bool(flags.all()):
+            check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""

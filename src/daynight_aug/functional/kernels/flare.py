@@ -183,24 +183,22 @@ def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tin
 @jit
 def encode_(light, out, exponent):
     """``out = max(x, 1e-12) ** exponent`` where ``x > 0``, else 0 (``flare.encode_light_source``)
-    over float32 rows (R, S): the powers only on each row's lit span (:func:`_lit_span`)."""
-    rows, width = light.shape
-    work = np.empty(width, np.float32)
-    values = np.empty(width, np.float32)
-    for r in range(rows):
-        x, dst = light[r], out[r]
-        first, stop = _lit_span(x)
-        dst[:first] = _ZERO
-        dst[stop:] = _ZERO
-        n = stop - first
+    over a flat float32 array, in chunks that stay in the L1 cache (a light source's lit pixels
+    span most of it: computing every chunk is faster than finding the lit ones)."""
+    chunk = 4096
+    work = np.empty(chunk, np.float32)
+    values = np.empty(chunk, np.float32)
+    for start in range(0, light.size, chunk):
+        n = min(chunk, light.size - start)
+        x, dst, w, v = light[start : start + n], out[start : start + n], work[:n], values[:n]
         for i in range(n):
-            work[i] = max(x[first + i], _ENCODE_FLOOR)
-        log_(work[:n], values[:n])
+            w[i] = max(x[i], _ENCODE_FLOOR)
+        log_(w, v)
         for i in range(n):
-            work[i] = values[i] * exponent
-        exp_(work[:n], values[:n])
+            w[i] = v[i] * exponent
+        exp_(w, v)
         for i in range(n):
-            dst[first + i] = values[i] if x[first + i] > _ZERO else _ZERO
+            dst[i] = v[i] if x[i] > _ZERO else _ZERO
 
 
 def per_sample_array(value, batch: int) -> np.ndarray | None:
@@ -273,7 +271,7 @@ def encode(light, gamma) -> torch.Tensor | None:
     exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
     light = light.contiguous()
     out = torch.empty_like(light)
-    source, target = light.numpy().reshape(b, -1, light.shape[-1]), out.numpy().reshape(b, -1, light.shape[-1])
+    source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
     for i in range(b):
         if not run(encode_, source[i], target[i], exponent[i]):
             return None
