@@ -59,9 +59,11 @@ def _power_(x, exponent, scratch, out):
 
 
 @jit
-def _compose_span_(row, lit, dst, d, g, inv_g, e, rolloff, work, power, headroom, linear):
+def _compose_span_(row, lit, dst, d, g, inv_g, e, scale, floor_out, rolloff, work, power, headroom, linear):
     """Eq. 4 (:func:`composite_`) on one lit span: ``row`` (I), ``lit`` (light) and ``dst`` of
     equal length; ``work``, ``power``, ``headroom``, ``linear`` row buffers at least as long.
+    Pixels of the span without light take the closed form (:func:`_darkened_`), so a pixel's
+    value never depends on the light elsewhere on its row.
 
     The roll-off ``b + h (1 - exp(-x / h))``, ``h = max(1 - b, 1e-6)`` (``flare.soft_add``),
     takes ``1 - exp(-z)`` from its Taylor series where ``z < 0.01`` (no cancellation).
@@ -94,7 +96,8 @@ def _compose_span_(row, lit, dst, d, g, inv_g, e, rolloff, work, power, headroom
         work[i] = linear[i] * inv_g
     exp_(work, linear)
     for i in range(n):
-        dst[i] = min(max(linear[i], _ZERO), _ONE)
+        darkened = min(max(max(row[i] * d, _FLOOR) * scale, floor_out), _ONE)
+        dst[i] = min(max(linear[i], _ZERO), _ONE) if lit[i] != _ZERO else darkened
 
 
 @jit
@@ -129,7 +132,10 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
                 _darkened_(row[:first], dst[:first], d, scale, floor_out)
                 _darkened_(row[stop:], dst[stop:], d, scale, floor_out)
                 if stop > first:
-                    _compose_span_(row[first:stop], lit[first:stop], dst[first:stop], d, g, inv_g, e, rolloff, work, power, headroom, linear)
+                    _compose_span_(
+                        row[first:stop], lit[first:stop], dst[first:stop], d, g, inv_g, e, scale, floor_out, rolloff,
+                        work, power, headroom, linear,
+                    )
 
 
 @jit
