@@ -1,30 +1,52 @@
 """Throughput of BrightnessPeak (with and without re-rendering) beside RandomSunFlare, same run.
 
-    python benchmarks/bench_flares.py [--seconds 1.0]
+    python benchmarks/bench_flares.py [--seconds 1.0] [--threads 1 2]
 
-Prints images/second at 768x256 and 1242x375 with 1 and 2 threads: BrightnessPeak with the
-paper's sampling (1-4 lights) and with exactly 1 and 4 lights, with and without reflections
+Prints images/second at 768x256 and 1242x375 (1 and 2 threads by default): BrightnessPeak with
+the paper's sampling (1-4 lights) and with exactly 1 and 4 lights, with and without reflections
 re-rendered from depth (a level road 1.65 m below a KITTI-like camera, and a wall at 30 m above
-the horizon), against RandomSunFlare with its defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W) tensors,
-Albumentations on uint8 HWC arrays. The light-source bank is built (or loaded from the cache)
-before timing; building it is timed on its own line.
+the horizon), the paper's sampling once more on the torch path (``DAYNIGHT_AUG_KERNELS=0``:
+whole-frame grid_sample, kornia blur, whole-frame Eq. 4, what CUDA runs), against RandomSunFlare
+with its defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W)
+tensors, Albumentations on uint8 HWC arrays. The rows of a table are timed in turn
+(``_timing.interleaved``), after every bank item's working copy is prepared; each table prints
+the load average. The light-source bank is built (or loaded from the cache) before timing;
+building it is timed on its own line.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import tempfile
 import time
 
 import torch
 
-from _timing import demo_inputs, images_per_second, print_table, set_threads, start
+from _timing import demo_inputs, interleaved, load_average, print_table, set_threads, start
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
+from daynight_aug.functional import kernels
 from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
 
 SIZES = [(256, 768), (375, 1242)]
+TARGET = 0.75  # issue 9: BrightnessPeak, paper defaults, no depth, >= 0.75x RandomSunFlare(), one thread
+PAPER = "daynight_aug BrightnessPeak paper (1-4 lights)"
+SUNFLARE = "albumentations RandomSunFlare()"
+
+
+def torch_path(fn):
+    """``fn`` run with the CPU fast path switched off (``DAYNIGHT_AUG_KERNELS=0``)."""
+
+    def run(image):
+        os.environ[kernels.ENV_SWITCH] = "0"
+        try:
+            return fn(image)
+        finally:
+            del os.environ[kernels.ENV_SWITCH]
+
+    return run
 
 
 def fixed_count(transform: BrightnessPeak, count: int, generator: torch.Generator, **scene):
@@ -55,6 +77,7 @@ def road_scene(height: int, width: int) -> dict:
 def main() -> None:
     def options(parser):
         parser.add_argument("--bank-size", type=int, default=512, help="light-source side in pixels")
+        parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts to time")
 
     args, A = start(__doc__.splitlines()[0], options)
     set_threads(1)
@@ -66,27 +89,31 @@ def main() -> None:
     bank = ProceduralBank(size=args.bank_size)
     for h, w in SIZES:
         tensor, uint8 = demo_inputs(h, w)
-        for threads in (1, 2):
+        for threads in args.threads:
             set_threads(threads)
             g = torch.Generator().manual_seed(0)
             bp = BrightnessPeak(bank)
+            for i in range(len(bank)):  # every bank item loaded and resized before timing
+                bp._working_copy(i, tensor.device)
             scene = road_scene(h, w)
             variants = {
-                "daynight_aug BrightnessPeak paper (1-4 lights)": lambda x: bp(x, generator=g),
+                PAPER: lambda x: bp(x, generator=g),
                 "daynight_aug BrightnessPeak 1 light": fixed_count(bp, 1, g),
                 "daynight_aug BrightnessPeak 4 lights": fixed_count(bp, 4, g),
                 "daynight_aug BrightnessPeak paper + reflections": lambda x: bp(x, generator=g, **scene),
                 "daynight_aug BrightnessPeak 1 light + reflections": fixed_count(bp, 1, g, **scene),
                 "daynight_aug BrightnessPeak 4 lights + reflections": fixed_count(bp, 4, g, **scene),
+                "daynight_aug BrightnessPeak paper, torch path": torch_path(lambda x: bp(x, generator=g)),
             }
-            rows = [(n, images_per_second(lambda f=f: f(tensor), min_seconds=args.seconds)) for n, f in variants.items()]
-            for name, t in [
-                ("albumentations RandomSunFlare()", A.RandomSunFlare(p=1.0)),
-                ("albumentations RandomSunFlare(physics_based)", A.RandomSunFlare(p=1.0, method="physics_based")),
-            ]:
-                rows.append((name, images_per_second(lambda t=t: t(image=uint8), min_seconds=args.seconds)))
-            rates = dict(rows)
-            print_table(f"{w}x{h}, {threads} thread(s)", rows, {"SunFlare": rates["albumentations RandomSunFlare()"]})
+            fns = {n: (lambda f=f: f(tensor)) for n, f in variants.items()}
+            for name, t in [(SUNFLARE, A.RandomSunFlare(p=1.0)), ("albumentations RandomSunFlare(physics_based)", A.RandomSunFlare(p=1.0, method="physics_based"))]:
+                fns[name] = lambda t=t: t(image=uint8)
+            rates = interleaved(fns, seconds=args.seconds * len(fns))
+            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), {"SunFlare": rates[SUNFLARE]})
+            if threads == 1:
+                ratio = rates[PAPER] / rates[SUNFLARE]
+                verdict = "met" if ratio >= TARGET else "not met"
+                print(f"  target: paper, no depth >= {TARGET}x RandomSunFlare(), one thread: {ratio:.2f}x, {verdict}")
 
 
 if __name__ == "__main__":
