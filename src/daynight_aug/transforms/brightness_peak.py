@@ -353,6 +353,7 @@ class BrightnessPeak(RandomTransform):
         background = uniform(self.background_darken_range)
         exposure_target = uniform(self.exposure_target_range)
         n = int(count.max())
+        mask = slots[None, :n] < count[:, None]
         return BrightnessPeakParams(
             scale=scale,
             intensity=intensity,
@@ -368,9 +369,9 @@ class BrightnessPeak(RandomTransform):
             tinted=tinted & (self.colour == "cct"),
             cct=cct,
             light_xy=light_xy[:, :n].contiguous(),
-            light_mask=(slots[None, :n] < count[:, None]),
+            light_mask=mask,
             light_depth_fraction=placement_draw[:, :n].contiguous(),
-            light_intensity=light_intensity[:, :n] * (slots[None, :n] < count[:, None]),
+            light_intensity=light_intensity[:, :n] * mask,
             background_darken=background,
             exposure_target=exposure_target,
             metric_scale=torch.zeros(b),
@@ -651,11 +652,15 @@ class BrightnessPeak(RandomTransform):
         return state
 
 
+_CCT_PROBS = torch.tensor([p for p, _ in LIGHT_TYPES])
+_CCT_PROBS = _CCT_PROBS / _CCT_PROBS.sum()
+_CCT_BOUNDS = torch.tensor([r for _, r in LIGHT_TYPES])
+
+
 def _sample_cct(batch: int, generator) -> torch.Tensor:
     """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
-    probs = torch.tensor([p for p, _ in LIGHT_TYPES])
-    kind = torch.multinomial(probs / probs.sum(), batch, replacement=True, generator=generator)
-    bounds = torch.tensor([r for _, r in LIGHT_TYPES])[kind]
+    kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
+    bounds = _CCT_BOUNDS[kind]
     return bounds[:, 0] + (bounds[:, 1] - bounds[:, 0]) * torch.rand(batch, generator=generator)
 
 
