@@ -107,11 +107,11 @@ def placements(m=6, seed=12):
 
 def test_warp_affine_placement_equals_grid_sample(monkeypatch):
     lights, owner, centres, side, angle, flip = placements()
-    args = (owner, centres, side, angle, flip, 3, (50, 100))
+    args = (owner, centres, side, angle, flip, 4, (50, 100))  # image 3 has no light
     reference = torch_path(monkeypatch, fn.place_light_sources, lights, *args)
     monkeypatch.setattr(fn.F, "grid_sample", None)  # the CPU path must not use it
     fast = fn.place_light_sources(lights, *args)
-    assert reference.max() > 0.5 and reference[:, :, :, :20].max() > 0
+    assert reference.max() > 0.5 and reference[:, :, :, :20].max() > 0 and torch.equal(fast[3], torch.zeros(3, 50, 100))
     assert (fast - reference).abs().max() <= 2e-5  # OpenCV samples at 1/32 px; measured 3e-7
     # a light source shared by several lights (``source``) places as its copies do
     shared = fn.place_light_sources(lights[:2], *args, source=torch.tensor([0, 1, 1, 0, 1, 0]))

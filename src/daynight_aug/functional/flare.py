@@ -228,13 +228,17 @@ def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, 
     """:func:`place_light_sources` on CPU: ``cv2.warpAffine`` of each plane within the light's
     box, straight into the output where no earlier light of that image reached, else added."""
     size = lights.shape[-1]
-    out = torch.zeros(batch_size, 3, *image_size)
+    out = torch.empty(batch_size, 3, *image_size)
     target, planes = out.numpy(), lights.contiguous().numpy()
-    boxes = placement_boxes(center_xy, side, angle, size, image_size)
-    source = owner.new_tensor(range(len(owner))) if source is None else source
+    boxes = placement_boxes(center_xy, side, angle, size, image_size).tolist()
+    owners = owner.tolist()
+    sources = range(len(owners)) if source is None else source.tolist()  # light m's source
     drawn: list[list] = [[] for _ in range(batch_size)]  # the boxes filled so far, per image
+    for b in range(batch_size):  # zero outside the box of each image's first light (it fills its box)
+        first = next(((y0, y1, x0, x1) for i, (y0, y1, x0, x1) in zip(owners, boxes) if i == b and y1 > y0 and x1 > x0), None)
+        _zero_outside(target[b], first)
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    params = zip(owner.tolist(), source.tolist(), center_xy.tolist(), side.tolist(), angle.tolist(), flip.tolist(), boxes.tolist())
+    params = zip(owners, sources, center_xy.tolist(), side.tolist(), angle.tolist(), flip.tolist(), boxes)
     for b, m, (cx, cy), s, a, f, (y0, y1, x0, x1) in params:
         if y1 <= y0 or x1 <= x0:
             continue
@@ -244,10 +248,20 @@ def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, 
             region = target[b, c, y0:y1, x0:x1]
             if overlaps:
                 region += cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
-            else:  # the region is still zero
+            else:  # nothing drawn there yet: the warp writes every pixel of its box
                 cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), dst=region, flags=flags, borderMode=cv2.BORDER_CONSTANT)
         drawn[b].append((y0, y1, x0, x1))
     return out
+
+
+def _zero_outside(frame: np.ndarray, box) -> None:
+    """Set ``frame`` (C, H, W) to 0 outside ``box`` ``(y0, y1, x0, x1)`` (everywhere if None)."""
+    if box is None:
+        frame[...] = 0.0
+        return
+    y0, y1, x0, x1 = box
+    frame[:, :y0], frame[:, y1:] = 0.0, 0.0
+    frame[:, y0:y1, :x0], frame[:, y0:y1, x1:] = 0.0, 0.0
 
 
 def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False, exposure=None) -> torch.Tensor:
