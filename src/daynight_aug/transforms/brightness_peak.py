@@ -420,7 +420,8 @@ class BrightnessPeak(RandomTransform):
         lights = None
         if kernel is not None:  # adjust and tint fused (functional.kernels.flare.prepare_light_)
             tint = torch.where(params.tinted[:, None], fn.tint_scale(rgb), math.nan) if tinted else None
-            lights = kernel.prepare_lights([light for light, _ in copies], mean_luma, params.brightness, params.contrast, params.saturation, tint)
+            sources = [light for light, _ in copies]
+            lights = kernel.prepare_lights(sources, mean_luma, params.brightness, params.contrast, params.saturation, tint)
         if lights is None:
             lights = torch.stack([light for light, _ in copies])
             lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)

@@ -4,10 +4,11 @@ The math of :mod:`daynight_aug.functional.flare`'s torch ops, in float32, with `
 ``exp`` from :mod:`.fastmath` (vectorised). Each kernel walks contiguous rows through small
 row buffers, so every pass over a row stays in the L1 cache and LLVM vectorises it.
 
-Eq. 4 (:func:`composite_`) computes the powers only where light is added: on a row, between
-its first and its last pixel with light. Elsewhere the composite reduces to the darkened image,
-``min(max(max(s_d I, f) e ** (1 / g), f ** (1 / g)), 1)`` with ``f`` the pow floor
-(``color.POW_FLOOR``) and ``e`` the exposure: no power at all.
+Eq. 4 (:func:`composite_`) computes the powers only where light is added (on a row, between
+its first and its last pixel with light). Where no light is added the composite reduces to the
+darkened image, ``min(max(max(s_d I, f) e ** (1 / g), f ** (1 / g)), 1)`` with ``f`` the pow
+floor (``color.POW_FLOOR``) and ``e`` the exposure: no power at all, and every such pixel takes
+it, so a pixel's value never depends on the light elsewhere on its row.
 """
 
 from __future__ import annotations
