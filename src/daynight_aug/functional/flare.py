@@ -112,7 +112,7 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
     size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
     if size < 3:
         return light
-    if cpu_kernels(light) is not None:
+    if cpu_kernels(light) is not None and light.shape[1] <= 4:  # OpenCV filters up to 4 channels
         return _blur_separable_cv2(light, sigma.tolist(), size)
     return kornia.filters.gaussian_blur2d(light, (size, size), torch.stack([sigma, sigma], 1), border_type="constant")
 
@@ -128,16 +128,22 @@ def gaussian_taps(sigma: float, size: int) -> np.ndarray:
 
 
 def _blur_separable_cv2(light: torch.Tensor, sigma: list[float], size: int) -> torch.Tensor:
-    """:func:`blur_light_source` on CPU: each plane filtered by ``cv2.sepFilter2D`` with its
-    sample's :func:`gaussian_taps` (zero border), so no denormal tap is ever multiplied."""
-    src = light.contiguous().numpy()
-    out = torch.empty(light.shape)
-    target = out.numpy()
+    """:func:`blur_light_source` on CPU: each image filtered by ``cv2.sepFilter2D`` with its
+    sample's :func:`gaussian_taps` (zero border), so no denormal tap is ever multiplied; in
+    channels-last layout (one call for all channels), which the result keeps."""
+    src = channels_last(light)
+    out = torch.empty(light.shape, memory_format=torch.channels_last)
+    target = channels_last(out)
     for i, s in enumerate(sigma):
         taps = gaussian_taps(s, size)
-        for c in range(src.shape[1]):
-            cv2.sepFilter2D(src[i, c], -1, taps, taps, dst=target[i, c], borderType=cv2.BORDER_CONSTANT)
+        cv2.sepFilter2D(src[i], -1, taps, taps, dst=target[i], borderType=cv2.BORDER_CONSTANT)
     return out
+
+
+def channels_last(tensor: torch.Tensor) -> np.ndarray:
+    """The C-contiguous (B, H, W, C) numpy array of a CPU (B, C, H, W) tensor: a view where the
+    tensor is in ``torch.channels_last`` format, else a copy."""
+    return tensor.permute(0, 2, 3, 1).contiguous().numpy()
 
 
 def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:
@@ -225,11 +231,12 @@ def _placement_matrix(cx: float, cy: float, side: float, angle: float, flip: boo
 
 
 def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, image_size, source=None) -> torch.Tensor:
-    """:func:`place_light_sources` on CPU: ``cv2.warpAffine`` of each plane within the light's
-    box, straight into the output where no earlier light of that image reached, else added."""
+    """:func:`place_light_sources` on CPU: ``cv2.warpAffine`` of each light (channels last) within
+    its box, straight into the output where no earlier light of that image reached, else added.
+    The result is in ``torch.channels_last`` format (what the Eq. 4 kernel reads)."""
     size = lights.shape[-1]
-    out = torch.empty(batch_size, 3, *image_size)
-    target, planes = out.numpy(), lights.contiguous().numpy()
+    out = torch.empty(batch_size, lights.shape[1], *image_size, memory_format=torch.channels_last)
+    target, sources_hwc = channels_last(out), channels_last(lights)  # one warp per light
     boxes = placement_boxes(center_xy, side, angle, size, image_size).tolist()
     owners = owner.tolist()
     sources = range(len(owners)) if source is None else source.tolist()  # light m's source
@@ -244,24 +251,23 @@ def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, 
             continue
         matrix = _placement_matrix(cx, cy, s, a, f, size, x0, y0)
         overlaps = any(y0 < q1 and q0 < y1 and x0 < r1 and r0 < x1 for q0, q1, r0, r1 in drawn[b])
-        for c in range(3):
-            region = target[b, c, y0:y1, x0:x1]
-            if overlaps:
-                region += cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
-            else:  # nothing drawn there yet: the warp writes every pixel of its box
-                cv2.warpAffine(planes[m, c], matrix, (x1 - x0, y1 - y0), dst=region, flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        region = target[b, y0:y1, x0:x1]
+        if overlaps:
+            region += cv2.warpAffine(sources_hwc[m], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        else:  # nothing drawn there yet: the warp writes every pixel of its box
+            cv2.warpAffine(sources_hwc[m], matrix, (x1 - x0, y1 - y0), dst=region, flags=flags, borderMode=cv2.BORDER_CONSTANT)
         drawn[b].append((y0, y1, x0, x1))
     return out
 
 
 def _zero_outside(frame: np.ndarray, box) -> None:
-    """Set ``frame`` (C, H, W) to 0 outside ``box`` ``(y0, y1, x0, x1)`` (everywhere if None)."""
+    """Set ``frame`` (H, W, C) to 0 outside ``box`` ``(y0, y1, x0, x1)`` (everywhere if None)."""
     if box is None:
         frame[...] = 0.0
         return
     y0, y1, x0, x1 = box
-    frame[:, :y0], frame[:, y1:] = 0.0, 0.0
-    frame[:, y0:y1, :x0], frame[:, y0:y1, x1:] = 0.0, 0.0
+    frame[:y0], frame[y1:] = 0.0, 0.0
+    frame[y0:y1, :x0], frame[y0:y1, x1:] = 0.0, 0.0
 
 
 def composite_gamma(image, light_sum, darken, gamma, rolloff: bool = False, exposure=None) -> torch.Tensor:

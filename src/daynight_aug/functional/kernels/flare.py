@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..color import POW_FLOOR
-from ..flare import BANK_GAMMA, LUMA
+from ..flare import BANK_GAMMA, LUMA, channels_last
 from . import jit, run
 from .fastmath import exp_, log_
 
@@ -43,6 +43,13 @@ def _lit_span(light):
     while stop > first and light[stop - 1] == _ZERO:
         stop -= 1
     return first, stop
+
+
+@jit
+def _channel_row_(pixels, channel, out):
+    """``out[x] = pixels[x, channel]``: one channel of a (W, C) row of pixels, made contiguous."""
+    for x in range(out.size):
+        out[x] = pixels[x, channel]
 
 
 @jit
@@ -110,7 +117,8 @@ def _darkened_(row, dst, d, scale, floor_out):
 
 @jit
 def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
-    """Paper Eq. 4 on ``image`` and ``light`` (B, C, H, W) float32 into ``out`` (same shape).
+    """Paper Eq. 4 on ``image`` (B, C, H, W) and ``light`` (B, H, W, C), any strides (channels
+    last: the layout the light placement writes), float32, into ``out`` (B, C, H, W).
 
     ``out = clip(((s_d I) ** g e + roll(light e)) ** (1 / g), 0, 1)`` per element, ``roll`` the
     soft add of ``flare.soft_add`` when ``rolloff`` else a plain sum, with per-sample float32
@@ -118,6 +126,7 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
     Outside each row's lit span (:func:`_lit_span`) the closed form of the module docstring.
     """
     batch, channels, height, width = image.shape
+    lit = np.empty(width, np.float32)
     work = np.empty(width, np.float32)
     power = np.empty(width, np.float32)
     headroom = np.empty(width, np.float32)
@@ -128,7 +137,8 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
         floor_out = np.float32(_FLOOR ** inv_g)
         for c in range(channels):
             for y in range(height):
-                row, lit, dst = image[b, c, y], light[b, c, y], out[b, c, y]
+                row, dst = image[b, c, y], out[b, c, y]
+                _channel_row_(light[b, y], c, lit)
                 first, stop = _lit_span(lit)
                 _darkened_(row[:first], dst[:first], d, scale, floor_out)
                 _darkened_(row[stop:], dst[stop:], d, scale, floor_out)
@@ -142,16 +152,19 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
 @jit
 def meter_(image, light, darken, gamma, sums):
     """Add to ``sums[b]`` (float64) the luminance-weighted sum over pixels of
-    ``min((s_d I) ** g + light, 1)`` (``flare.auto_exposure``'s meter, before the mean)."""
+    ``min((s_d I) ** g + light, 1)`` (``flare.auto_exposure``'s meter, before the mean);
+    ``image`` (B, C, H, W) and ``light`` (B, H, W, C) as in :func:`composite_`."""
     batch, channels, height, width = image.shape
     base = np.empty(width, np.float32)
     scratch = np.empty(width, np.float32)
+    lit = np.empty(width, np.float32)
     for b in range(batch):
         d, g = darken[b], gamma[b]
         for c in range(channels):
             total = 0.0
             for y in range(height):
-                row, lit = image[b, c, y], light[b, c, y]
+                row = image[b, c, y]
+                _channel_row_(light[b, y], c, lit)
                 for x in range(width):
                     base[x] = row[x] * d
                 _power_(base, g, scratch, base)
@@ -166,13 +179,14 @@ def meter_(image, light, darken, gamma, sums):
 def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tinted, tint):
     """``flare.adjust_light_source`` then, if ``tinted``, ``flare.tint_light_source`` (``tint``
     (3,) float32 the colour over its luminance, ``rgb / Y(rgb)``) of one (3, S, S) light source
-    into ``out`` (3, S, S); scalar float32 factors, ``mean_luma`` before the brightness."""
+    into ``out`` (S, S, 3), channels last (the layout the blur and the warps take); scalar
+    float32 factors, ``mean_luma`` before the brightness."""
     channels, height, width = source.shape
     bright, c, s = brightness, contrast, saturation
     shift = (_ONE - c) * bright * mean_luma
     for y in range(height):
         r, g, b = source[0, y], source[1, y], source[2, y]
-        r_out, g_out, b_out = out[0, y], out[1, y], out[2, y]
+        pixels = out[y]
         for x in range(width):
             xr = c * (r[x] * bright) + shift
             xg = c * (g[x] * bright) + shift
@@ -184,7 +198,7 @@ def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tin
             if tinted:
                 luma = _LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb
                 xr, xg, xb = luma * tint[0], luma * tint[1], luma * tint[2]
-            r_out[x], g_out[x], b_out[x] = xr, xg, xb
+            pixels[x, 0], pixels[x, 1], pixels[x, 2] = xr, xg, xb
 
 
 @jit
@@ -230,9 +244,9 @@ def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> 
     if d is None or g is None or e is None:
         return None
     inv_g = (1.0 / torch.from_numpy(g)).numpy()  # as the torch path rounds it
-    image, light_sum = image.contiguous(), light_sum.contiguous()
+    image = image.contiguous()
     out = torch.empty_like(image)
-    done = run(composite_, image.numpy(), light_sum.numpy(), out.numpy(), d, g, inv_g, e, bool(rolloff))
+    done = run(composite_, image.numpy(), channels_last(light_sum), out.numpy(), d, g, inv_g, e, bool(rolloff))
     return out if done else None
 
 
@@ -244,7 +258,7 @@ def meter(image, light_sum, darken, gamma) -> torch.Tensor | None:
     if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape or d is None or g is None:
         return None
     sums = np.zeros(b, np.float64)
-    done = run(meter_, image.contiguous().numpy(), light_sum.contiguous().numpy(), d, g, sums)
+    done = run(meter_, image.contiguous().numpy(), channels_last(light_sum), d, g, sums)
     return torch.from_numpy(sums / (image.shape[-2] * image.shape[-1])) if done else None
 
 
@@ -257,8 +271,8 @@ def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=No
     if any(f is None for f in factors):
         return None
     tint = np.full((b, 3), np.nan, np.float32) if tint is None else tint.float().contiguous().numpy()
-    out = torch.empty(b, *sources[0].shape)
-    target = out.numpy()
+    out = torch.empty(b, *sources[0].shape, memory_format=torch.channels_last)
+    target = channels_last(out)
     for i, source in enumerate(sources):
         tinted = not np.isnan(tint[i, 0])
         luma, bright, c, s = (float(f[i]) for f in factors)
@@ -276,9 +290,13 @@ def encode(light, gamma) -> torch.Tensor | None:
     if g is None:
         return None
     exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
-    light = light.contiguous()
-    out = torch.empty_like(light)
-    source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
+    if not light.is_contiguous(memory_format=torch.channels_last):
+        light = light.contiguous()
+    out = torch.empty_like(light)  # the same layout: the kernel works on the flat storage
+    if light.is_contiguous():
+        source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
+    else:  # channels last: its (B, H, W, C) view is C-contiguous
+        source, target = channels_last(light).reshape(b, -1), channels_last(out).reshape(b, -1)
     for i in range(b):
         if not run(encode_, source[i], target[i], exponent[i]):
             return None
