@@ -46,10 +46,15 @@ def _lit_span(light):
 
 
 @jit
-def _channel_row_(pixels, channel, out):
-    """``out[x] = pixels[x, channel]``: one channel of a (W, C) row of pixels, made contiguous."""
-    for x in range(out.size):
-        out[x] = pixels[x, channel]
+def _channel_rows_(pixels, out):
+    """``out[c, x] = pixels[x, c]``: a (W, 3) row of RGB pixels split into contiguous channel
+    rows (one loop over the interleaved row, which LLVM vectorises)."""
+    flat = pixels.reshape(-1)
+    r, g, b = out[0], out[1], out[2]
+    for x in range(r.size):
+        r[x] = flat[3 * x]
+        g[x] = flat[3 * x + 1]
+        b[x] = flat[3 * x + 2]
 
 
 @jit
@@ -117,8 +122,8 @@ def _darkened_(row, dst, d, scale, floor_out):
 
 @jit
 def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
-    """Paper Eq. 4 on ``image`` (B, C, H, W) and ``light`` (B, H, W, C), any strides (channels
-    last: the layout the light placement writes), float32, into ``out`` (B, C, H, W).
+    """Paper Eq. 4 on ``image`` (B, 3, H, W) and ``light`` (B, H, W, 3) (channels last: the
+    layout the light placement writes), float32, into ``out`` (B, 3, H, W).
 
     ``out = clip(((s_d I) ** g e + roll(light e)) ** (1 / g), 0, 1)`` per element, ``roll`` the
     soft add of ``flare.soft_add`` when ``rolloff`` else a plain sum, with per-sample float32
@@ -126,7 +131,7 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
     Outside each row's lit span (:func:`_lit_span`) the closed form of the module docstring.
     """
     batch, channels, height, width = image.shape
-    lit = np.empty(width, np.float32)
+    lit_rows = np.empty((channels, width), np.float32)
     work = np.empty(width, np.float32)
     power = np.empty(width, np.float32)
     headroom = np.empty(width, np.float32)
@@ -135,10 +140,10 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
         d, g, inv_g, e = darken[b], gamma[b], inv_gamma[b], exposure[b]
         scale = np.float32(e ** inv_g)  # (x ** g e) ** (1 / g) = x e ** (1 / g)
         floor_out = np.float32(_FLOOR ** inv_g)
-        for c in range(channels):
-            for y in range(height):
-                row, dst = image[b, c, y], out[b, c, y]
-                _channel_row_(light[b, y], c, lit)
+        for y in range(height):
+            _channel_rows_(light[b, y], lit_rows)
+            for c in range(channels):
+                row, lit, dst = image[b, c, y], lit_rows[c], out[b, c, y]
                 first, stop = _lit_span(lit)
                 _darkened_(row[:first], dst[:first], d, scale, floor_out)
                 _darkened_(row[stop:], dst[stop:], d, scale, floor_out)
@@ -153,26 +158,27 @@ def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
 def meter_(image, light, darken, gamma, sums):
     """Add to ``sums[b]`` (float64) the luminance-weighted sum over pixels of
     ``min((s_d I) ** g + light, 1)`` (``flare.auto_exposure``'s meter, before the mean);
-    ``image`` (B, C, H, W) and ``light`` (B, H, W, C) as in :func:`composite_`."""
+    ``image`` (B, 3, H, W) and ``light`` (B, H, W, 3) as in :func:`composite_`."""
     batch, channels, height, width = image.shape
     base = np.empty(width, np.float32)
     scratch = np.empty(width, np.float32)
-    lit = np.empty(width, np.float32)
+    lit_rows = np.empty((channels, width), np.float32)
     for b in range(batch):
         d, g = darken[b], gamma[b]
-        for c in range(channels):
-            total = 0.0
-            for y in range(height):
-                row = image[b, c, y]
-                _channel_row_(light[b, y], c, lit)
+        totals = np.zeros(channels)
+        for y in range(height):
+            _channel_rows_(light[b, y], lit_rows)
+            for c in range(channels):
+                row, lit = image[b, c, y], lit_rows[c]
                 for x in range(width):
                     base[x] = row[x] * d
                 _power_(base, g, scratch, base)
                 part = _ZERO
                 for x in range(width):
                     part += min(base[x] + lit[x], _ONE)
-                total += part
-            sums[b] += _LUMA[c] * total
+                totals[c] += part
+        for c in range(channels):
+            sums[b] += _LUMA[c] * totals[c]
 
 
 @jit
@@ -184,21 +190,22 @@ def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tin
     channels, height, width = source.shape
     bright, c, s = brightness, contrast, saturation
     shift = (_ONE - c) * bright * mean_luma
+    rows = out.reshape(height, width * 3)  # flat pixel rows: LLVM vectorises the interleaved stores
     for y in range(height):
         r, g, b = source[0, y], source[1, y], source[2, y]
-        pixels = out[y]
+        pixels = rows[y]
         for x in range(width):
             xr = c * (r[x] * bright) + shift
             xg = c * (g[x] * bright) + shift
             xb = c * (b[x] * bright) + shift
             luma = (_ONE - s) * (_LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb)
-            xr = max(s * xr + luma, _ZERO)
-            xg = max(s * xg + luma, _ZERO)
-            xb = max(s * xb + luma, _ZERO)
-            if tinted:
-                luma = _LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb
-                xr, xg, xb = luma * tint[0], luma * tint[1], luma * tint[2]
-            pixels[x, 0], pixels[x, 1], pixels[x, 2] = xr, xg, xb
+            pixels[3 * x] = max(s * xr + luma, _ZERO)
+            pixels[3 * x + 1] = max(s * xg + luma, _ZERO)
+            pixels[3 * x + 2] = max(s * xb + luma, _ZERO)
+        if tinted:  # a loop of its own: a branch in the loop above stops its vectorisation
+            for x in range(width):
+                luma = _LUMA[0] * pixels[3 * x] + _LUMA[1] * pixels[3 * x + 1] + _LUMA[2] * pixels[3 * x + 2]
+                pixels[3 * x], pixels[3 * x + 1], pixels[3 * x + 2] = luma * tint[0], luma * tint[1], luma * tint[2]
 
 
 @jit
@@ -237,7 +244,7 @@ def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> 
     arguments); None where it does not apply (per-sample values of another shape, a light sum
     of another shape) or the kernel failed."""
     b = image.shape[0]
-    if image.ndim != 4 or light_sum.shape != image.shape:
+    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape:
         return None
     exposure = 1.0 if exposure is None else exposure
     d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
