@@ -353,6 +353,7 @@ class BrightnessPeak(RandomTransform):
         background = uniform(self.background_darken_range)
         exposure_target = uniform(self.exposure_target_range)
         n = int(count.max())
+        mask = slots[None, :n] < count[:, None]
         return BrightnessPeakParams(
             scale=scale,
             intensity=intensity,
@@ -368,9 +369,9 @@ class BrightnessPeak(RandomTransform):
             tinted=tinted & (self.colour == "cct"),
             cct=cct,
             light_xy=light_xy[:, :n].contiguous(),
-            light_mask=(slots[None, :n] < count[:, None]),
+            light_mask=mask,
             light_depth_fraction=placement_draw[:, :n].contiguous(),
-            light_intensity=light_intensity[:, :n] * (slots[None, :n] < count[:, None]),
+            light_intensity=light_intensity[:, :n] * mask,
             background_darken=background,
             exposure_target=exposure_target,
             metric_scale=torch.zeros(b),
@@ -401,17 +402,31 @@ class BrightnessPeak(RandomTransform):
             "light_xy": FINITE, "light_depth_fraction": UNIT,
             "metric_scale": NON_NEGATIVE, "light_position": FINITE,
         }
-        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
+        # one check per interval over its fields at once; the per-field check names a culprit
+        groups: dict[Interval, list[torch.Tensor]] = {}
+        for field, interval in intervals.items():
+            groups.setdefault(interval, []).append(getattr(params, field).reshape(-1))
+        flags = torch.stack([interval.holds(torch.cat(values)).all() for interval, values in groups.items()])
+        if not bool(flags.all()):
+            check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
-        copies = [self._working_copy(int(i), device) for i in params.light_index.tolist()]
-        lights = torch.stack([light for light, _ in copies])
+        copies = [self._working_copy(i, device) for i in params.light_index.tolist()]
         mean_luma = torch.stack([luma for _, luma in copies])
-        lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)
-        if bool(params.tinted.any()):
-            tint = fn.tint_light_source(lights, fn.cct_to_rgb(params.cct).to(device))
-            lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), tint, lights)
+        tinted = bool(params.tinted.any())
+        rgb = fn.cct_to_rgb(params.cct).to(device) if tinted else None
+        kernel = fn.cpu_kernels(copies[0][0])
+        lights = None
+        if kernel is not None:  # adjust and tint fused (functional.kernels.flare.prepare_light_)
+            tint = torch.where(params.tinted[:, None], fn.tint_scale(rgb), math.nan) if tinted else None
+            sources = [light for light, _ in copies]
+            lights = kernel.prepare_lights(sources, mean_luma, params.brightness, params.contrast, params.saturation, tint)
+        if lights is None:
+            lights = torch.stack([light for light, _ in copies])
+            lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)
+            if tinted:
+                lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
         largest = max(self.blur_range[1], float(params.blur_sigma.max()))  # batch-independent kernel
         return fn.blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)
@@ -426,7 +441,7 @@ class BrightnessPeak(RandomTransform):
         owner, slot = torch.nonzero(params.light_mask, as_tuple=True)
         centres = params.light_xy[owner, slot] * torch.tensor([w, h], dtype=image.dtype, device=image.device)
         light_sum = fn.place_light_sources(
-            encoded.index_select(0, owner),
+            encoded,
             owner,
             centres,
             side=params.scale[owner] * max(h, w),
@@ -434,6 +449,7 @@ class BrightnessPeak(RandomTransform):
             flip=params.flip[owner],
             batch_size=b,
             image_size=(h, w),
+            source=owner,  # every light of an image is its one light source
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
@@ -637,11 +653,15 @@ class BrightnessPeak(RandomTransform):
         return state
 
 
+_CCT_PROBS = torch.tensor([p for p, _ in LIGHT_TYPES])
+_CCT_PROBS = _CCT_PROBS / _CCT_PROBS.sum()
+_CCT_BOUNDS = torch.tensor([r for _, r in LIGHT_TYPES])
+
+
 def _sample_cct(batch: int, generator) -> torch.Tensor:
     """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
-    probs = torch.tensor([p for p, _ in LIGHT_TYPES])
-    kind = torch.multinomial(probs / probs.sum(), batch, replacement=True, generator=generator)
-    bounds = torch.tensor([r for _, r in LIGHT_TYPES])[kind]
+    kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
+    bounds = _CCT_BOUNDS[kind]
     return bounds[:, 0] + (bounds[:, 1] - bounds[:, 0]) * torch.rand(batch, generator=generator)
 
 

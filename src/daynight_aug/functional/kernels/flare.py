@@ -1,0 +1,310 @@
+"""Paper Eq. 4 and the light-source preparation of BrightnessPeak, fused per row (numba).
+
+The math of :mod:`daynight_aug.functional.flare`'s torch ops, in float32, with ``log`` and
+``exp`` from :mod:`.fastmath` (vectorised). Each kernel walks contiguous rows through small
+row buffers, so every pass over a row stays in the L1 cache and LLVM vectorises it.
+
+Eq. 4 (:func:`composite_`) computes the powers only where light is added (on a row, between
+its first and its last pixel with light). Where no light is added the composite reduces to the
+darkened image, ``min(max(max(s_d I, f) e ** (1 / g), f ** (1 / g)), 1)`` with ``f`` the pow
+floor (``color.POW_FLOOR``) and ``e`` the exposure: no power at all, and every such pixel takes
+it, so a pixel's value never depends on the light elsewhere on its row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..color import POW_FLOOR
+from ..flare import BANK_GAMMA, LUMA, channels_last
+from . import jit, run
+from .fastmath import exp_, log_
+
+_FLOOR = np.float32(POW_FLOOR)
+_ENCODE_FLOOR = np.float32(1e-12)  # flare.encode_light_source's floor
+_HEADROOM_FLOOR = np.float32(1e-6)  # flare.soft_add's
+_EXPM1_TAYLOR_BELOW = np.float32(0.01)  # 1 - exp(-z) by its series below: no cancellation
+_LUMA = tuple(np.float32(w) for w in LUMA)
+_ONE = np.float32(1.0)
+_HALF, _SIXTH, _TWENTY_FOURTH = np.float32(0.5), np.float32(1.0 / 6.0), np.float32(1.0 / 24.0)
+_ZERO = np.float32(0.0)
+
+
+@jit
+def _lit_span(light):
+    """``(first, stop)``: the first pixel of the row ``light`` with light and one past the last
+    (``(n, n)`` for a row without light)."""
+    n = light.size
+    first = 0
+    while first < n and light[first] == _ZERO:
+        first += 1
+    stop = n
+    while stop > first and light[stop - 1] == _ZERO:
+        stop -= 1
+    return first, stop
+
+
+@jit
+def _channel_rows_(pixels, out):
+    """``out[c, x] = pixels[x, c]``: a (W, 3) row of RGB pixels split into contiguous channel
+    rows (one loop over the interleaved row, which LLVM vectorises)."""
+    flat = pixels.reshape(-1)
+    r, g, b = out[0], out[1], out[2]
+    for x in range(r.size):
+        r[x] = flat[3 * x]
+        g[x] = flat[3 * x + 1]
+        b[x] = flat[3 * x + 2]
+
+
+@jit
+def _power_(x, exponent, scratch, out):
+    """``out = max(x, 1e-8) ** exponent`` as ``exp(exponent log x)`` (``color.safe_pow``) over
+    float32 rows, ``scratch`` and ``out`` at least as long as ``x`` (``out`` may be ``x``)."""
+    n = x.size
+    work, dst = scratch[:n], out[:n]
+    for i in range(n):
+        work[i] = max(x[i], _FLOOR)
+    log_(work, dst)
+    for i in range(n):
+        work[i] = dst[i] * exponent
+    exp_(work, dst)
+
+
+@jit
+def _compose_span_(row, lit, dst, d, g, inv_g, e, scale, floor_out, rolloff, work, power, headroom, linear):
+    """Eq. 4 (:func:`composite_`) on one lit span: ``row`` (I), ``lit`` (light) and ``dst`` of
+    equal length; ``work``, ``power``, ``headroom``, ``linear`` row buffers at least as long.
+    Pixels of the span without light take the closed form (:func:`_darkened_`), so a pixel's
+    value never depends on the light elsewhere on its row.
+
+    The roll-off ``b + h (1 - exp(-x / h))``, ``h = max(1 - b, 1e-6)`` (``flare.soft_add``),
+    takes ``1 - exp(-z)`` from its Taylor series where ``z < 0.01`` (no cancellation).
+    """
+    n = row.size
+    work, power, headroom, linear = work[:n], power[:n], headroom[:n], linear[:n]
+    for i in range(n):
+        work[i] = max(row[i] * d, _FLOOR)
+    log_(work, power)
+    for i in range(n):
+        work[i] = power[i] * g
+    exp_(work, power)  # (s_d I) ** g
+    if rolloff:
+        for i in range(n):
+            base = power[i] * e
+            h = max(_ONE - base, _HEADROOM_FLOOR)
+            power[i], headroom[i] = base, h
+            work[i] = -(lit[i] * e) / h
+        exp_(work, linear)
+        for i in range(n):
+            z = -work[i]
+            series = z * (_ONE - z * (_HALF - z * (_SIXTH - z * _TWENTY_FOURTH)))
+            rise = series if z < _EXPM1_TAYLOR_BELOW else _ONE - linear[i]
+            work[i] = max(power[i] + headroom[i] * rise, _FLOOR)
+    else:
+        for i in range(n):
+            work[i] = max(power[i] * e + lit[i] * e, _FLOOR)
+    log_(work, linear)
+    for i in range(n):
+        work[i] = linear[i] * inv_g
+    exp_(work, linear)
+    for i in range(n):
+        darkened = min(max(max(row[i] * d, _FLOOR) * scale, floor_out), _ONE)
+        dst[i] = min(max(linear[i], _ZERO), _ONE) if lit[i] != _ZERO else darkened
+
+
+@jit
+def _darkened_(row, dst, d, scale, floor_out):
+    """Eq. 4 without light: ``dst = min(max(max(s_d I, 1e-8) scale, floor_out), 1)`` (module docstring)."""
+    for x in range(row.size):
+        dst[x] = min(max(max(row[x] * d, _FLOOR) * scale, floor_out), _ONE)
+
+
+@jit
+def composite_(image, light, out, darken, gamma, inv_gamma, exposure, rolloff):
+    """Paper Eq. 4 on ``image`` (B, 3, H, W) and ``light`` (B, H, W, 3) (channels last: the
+    layout the light placement writes), float32, into ``out`` (B, 3, H, W).
+
+    ``out = clip(((s_d I) ** g e + roll(light e)) ** (1 / g), 0, 1)`` per element, ``roll`` the
+    soft add of ``flare.soft_add`` when ``rolloff`` else a plain sum, with per-sample float32
+    ``darken`` (s_d), ``gamma`` (g), ``inv_gamma`` (``float32(1 / g)``) and ``exposure`` (e).
+    Outside each row's lit span (:func:`_lit_span`) the closed form of the module docstring.
+    """
+    batch, channels, height, width = image.shape
+    lit_rows = np.empty((channels, width), np.float32)
+    work = np.empty(width, np.float32)
+    power = np.empty(width, np.float32)
+    headroom = np.empty(width, np.float32)
+    linear = np.empty(width, np.float32)
+    for b in range(batch):
+        d, g, inv_g, e = darken[b], gamma[b], inv_gamma[b], exposure[b]
+        scale = np.float32(e ** inv_g)  # (x ** g e) ** (1 / g) = x e ** (1 / g)
+        floor_out = np.float32(_FLOOR ** inv_g)
+        for y in range(height):
+            _channel_rows_(light[b, y], lit_rows)
+            for c in range(channels):
+                row, lit, dst = image[b, c, y], lit_rows[c], out[b, c, y]
+                first, stop = _lit_span(lit)
+                _darkened_(row[:first], dst[:first], d, scale, floor_out)
+                _darkened_(row[stop:], dst[stop:], d, scale, floor_out)
+                if stop > first:
+                    _compose_span_(
+                        row[first:stop], lit[first:stop], dst[first:stop], d, g, inv_g, e, scale, floor_out, rolloff,
+                        work, power, headroom, linear,
+                    )
+
+
+@jit
+def meter_(image, light, darken, gamma, sums):
+    """Add to ``sums[b]`` (float64) the luminance-weighted sum over pixels of
+    ``min((s_d I) ** g + light, 1)`` (``flare.auto_exposure``'s meter, before the mean);
+    ``image`` (B, 3, H, W) and ``light`` (B, H, W, 3) as in :func:`composite_`."""
+    batch, channels, height, width = image.shape
+    base = np.empty(width, np.float32)
+    scratch = np.empty(width, np.float32)
+    lit_rows = np.empty((channels, width), np.float32)
+    for b in range(batch):
+        d, g = darken[b], gamma[b]
+        totals = np.zeros(channels)
+        for y in range(height):
+            _channel_rows_(light[b, y], lit_rows)
+            for c in range(channels):
+                row, lit = image[b, c, y], lit_rows[c]
+                for x in range(width):
+                    base[x] = row[x] * d
+                _power_(base, g, scratch, base)
+                part = _ZERO
+                for x in range(width):
+                    part += min(base[x] + lit[x], _ONE)
+                totals[c] += part
+        for c in range(channels):
+            sums[b] += _LUMA[c] * totals[c]
+
+
+@jit
+def prepare_light_(source, out, mean_luma, brightness, contrast, saturation, tinted, tint):
+    """``flare.adjust_light_source`` then, if ``tinted``, ``flare.tint_light_source`` (``tint``
+    (3,) float32 the colour over its luminance, ``rgb / Y(rgb)``) of one (3, S, S) light source
+    into ``out`` (S, S, 3), channels last (the layout the blur and the warps take); scalar
+    float32 factors, ``mean_luma`` before the brightness."""
+    channels, height, width = source.shape
+    bright, c, s = brightness, contrast, saturation
+    shift = (_ONE - c) * bright * mean_luma
+    rows = out.reshape(height, width * 3)  # flat pixel rows: LLVM vectorises the interleaved stores
+    for y in range(height):
+        r, g, b = source[0, y], source[1, y], source[2, y]
+        pixels = rows[y]
+        for x in range(width):
+            xr = c * (r[x] * bright) + shift
+            xg = c * (g[x] * bright) + shift
+            xb = c * (b[x] * bright) + shift
+            luma = (_ONE - s) * (_LUMA[0] * xr + _LUMA[1] * xg + _LUMA[2] * xb)
+            pixels[3 * x] = max(s * xr + luma, _ZERO)
+            pixels[3 * x + 1] = max(s * xg + luma, _ZERO)
+            pixels[3 * x + 2] = max(s * xb + luma, _ZERO)
+        if tinted:  # a loop of its own: a branch in the loop above stops its vectorisation
+            for x in range(width):
+                luma = _LUMA[0] * pixels[3 * x] + _LUMA[1] * pixels[3 * x + 1] + _LUMA[2] * pixels[3 * x + 2]
+                pixels[3 * x], pixels[3 * x + 1], pixels[3 * x + 2] = luma * tint[0], luma * tint[1], luma * tint[2]
+
+
+@jit
+def encode_(light, out, exponent):
+    """``out = max(x, 1e-12) ** exponent`` where ``x > 0``, else 0 (``flare.encode_light_source``)
+    over a flat float32 array, in chunks that stay in the L1 cache (a light source's lit pixels
+    span most of it: computing every chunk is faster than finding the lit ones)."""
+    chunk = 4096
+    work = np.empty(chunk, np.float32)
+    values = np.empty(chunk, np.float32)
+    for start in range(0, light.size, chunk):
+        n = min(chunk, light.size - start)
+        x, dst, w, v = light[start : start + n], out[start : start + n], work[:n], values[:n]
+        for i in range(n):
+            w[i] = max(x[i], _ENCODE_FLOOR)
+        log_(w, v)
+        for i in range(n):
+            w[i] = v[i] * exponent
+        exp_(w, v)
+        for i in range(n):
+            dst[i] = v[i] if x[i] > _ZERO else _ZERO
+
+
+def per_sample_array(value, batch: int) -> np.ndarray | None:
+    """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
+    t = torch.as_tensor(value, dtype=torch.float32)
+    if t.ndim == 0:
+        t = t.expand(batch)
+    if t.shape != (batch,):
+        return None
+    return t.contiguous().numpy()
+
+
+def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> torch.Tensor | None:
+    """:func:`composite_` on CPU float32 (B, C, H, W) tensors (``flare.composite_gamma``'s
+    arguments); None where it does not apply (per-sample values of another shape, a light sum
+    of another shape) or the kernel failed."""
+    b = image.shape[0]
+    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape:
+        return None
+    exposure = 1.0 if exposure is None else exposure
+    d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
+    if d is None or g is None or e is None:
+        return None
+    inv_g = (1.0 / torch.from_numpy(g)).numpy()  # as the torch path rounds it
+    image = image.contiguous()
+    out = torch.empty_like(image)
+    done = run(composite_, image.numpy(), channels_last(light_sum), out.numpy(), d, g, inv_g, e, bool(rolloff))
+    return out if done else None
+
+
+def meter(image, light_sum, darken, gamma) -> torch.Tensor | None:
+    """The mean metered luminance (B,) float64 of ``flare.auto_exposure`` by :func:`meter_`, or None
+    (as :func:`composite`)."""
+    b = image.shape[0]
+    d, g = per_sample_array(darken, b), per_sample_array(gamma, b)
+    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape or d is None or g is None:
+        return None
+    sums = np.zeros(b, np.float64)
+    done = run(meter_, image.contiguous().numpy(), channels_last(light_sum), d, g, sums)
+    return torch.from_numpy(sums / (image.shape[-2] * image.shape[-1])) if done else None
+
+
+def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=None) -> torch.Tensor | None:
+    """:func:`prepare_light_` of each ``sources[i]`` (3, S, S) into a (B, 3, S, S) tensor;
+    ``tint`` (B, 3) ``rgb / Y(rgb)`` with NaN rows for untinted samples, or None. None where
+    the kernel failed."""
+    b = len(sources)
+    factors = [per_sample_array(v, b) for v in (mean_luma, brightness, contrast, saturation)]
+    if any(f is None for f in factors):
+        return None
+    tint = np.full((b, 3), np.nan, np.float32) if tint is None else tint.float().contiguous().numpy()
+    out = torch.empty(b, *sources[0].shape, memory_format=torch.channels_last)
+    target = channels_last(out)
+    for i, source in enumerate(sources):
+        tinted = not np.isnan(tint[i, 0])
+        luma, bright, c, s = (float(f[i]) for f in factors)
+        if not run(prepare_light_, source.contiguous().numpy(), target[i], np.float32(luma), np.float32(bright),
+                   np.float32(c), np.float32(s), tinted, tint[i]):
+            return None
+    return out
+
+
+def encode(light, gamma) -> torch.Tensor | None:
+    """``flare.encode_light_source`` of a CPU float32 (B, 3, S, S) tensor by :func:`encode_`,
+    or None (as :func:`composite`)."""
+    b = light.shape[0]
+    g = per_sample_array(gamma, b)
+    if g is None:
+        return None
+    exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
+    if not light.is_contiguous(memory_format=torch.channels_last):
+        light = light.contiguous()
+    out = torch.empty_like(light)  # the same layout: the kernel works on the flat storage
+    if light.is_contiguous():
+        source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
+    else:  # channels last: its (B, H, W, C) view is C-contiguous
+        source, target = channels_last(light).reshape(b, -1), channels_last(out).reshape(b, -1)
+    for i in range(b):
+        if not run(encode_, source[i], target[i], exponent[i]):
+            return None
+    return out
