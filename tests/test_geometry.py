@@ -10,10 +10,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from daynight_aug.functional import geometry
 from daynight_aug.functional.geometry import (
     backproject,
     depth_to_normals,
     depth_to_normals_and_mask,
+    ground_plane,
     ground_scale,
     light_depth_limit,
     light_positions,
@@ -461,6 +463,47 @@ def test_ground_scale_with_given_normals_and_too_few_pixels():
     assert fallback.item()
     with pytest.raises(ValueError, match="normals"):
         ground_scale(relative, k, normals=normals[:, :2])
+
+
+def test_subsampled_ground_fit_agrees_with_the_full_resolution_one():
+    """The default fit (every 4th row and column at 768x256) against every pixel."""
+    for seed, pitch, roll, noise in ((0, 5.0, 2.0, 0.0), (1, 5.0, 2.0, 0.01), (2, -3.0, 6.0, 0.01)):
+        relative, _, k = noisy_ground(seed, height=256, width=768, pitch=pitch, roll=roll, noise=noise)
+        n_full, h_full, ok_full = ground_plane(relative, k, max_pixels=None)
+        n_fast, h_fast, ok_fast = ground_plane(relative, k)
+        assert ok_full.item() and ok_fast.item()
+        angle = math.degrees(math.acos(min(1.0, float((n_full * n_fast).sum()))))
+        tolerance = (1e-6, 1e-6) if noise == 0 else (0.01, 2e-3)  # degrees, relative height
+        assert angle < tolerance[0] and abs(h_fast.item() / h_full.item() - 1) < tolerance[1]
+        if noise == 0:  # and both find the true plane (the camera 1.65 * 0.37 above it)
+            assert abs(h_fast.item() / (1.65 * 0.37) - 1) < 1e-6
+
+
+def test_subsampled_fit_uses_the_full_resolution_normals():
+    """At the fitted pixels the normals are the full-resolution ones, bit for bit, invalid
+    disparity and borders included (real data), and the subsample never exceeds max_pixels."""
+    depth, k = motorcycle()
+    depth, k = depth.float(), k.float()
+    full, full_valid = depth_to_normals_and_mask(depth, k)
+    for step in (2, 3, 4, 7):
+        normals, valid = geometry._sampled_normals(depth, k, step)
+        assert torch.equal(normals, geometry._subsample(full, step)) and torch.equal(valid, geometry._subsample(full_valid, step))
+    for h, w, most in ((256, 768, 2**14), (500, 741, 2**14), (7, 5, 6), (3, 3, 1), (64, 64, 4096)):
+        step = geometry._fit_step(h, w, most)
+        kept = geometry._subsample(torch.zeros(1, 1, h, w), step).numel()
+        assert kept <= most and (step == 1 or geometry._subsample(torch.zeros(1, 1, h, w), step - 1).numel() > most)
+    assert geometry._fit_step(256, 768, 2**14) == 4 and geometry._fit_step(256, 768, None) == 1
+    with pytest.raises(ValueError, match="max_pixels"):
+        ground_plane(depth, k, max_pixels=0)
+
+
+def test_min_pixels_counts_depth_map_pixels_when_subsampled():
+    """Each fitted pixel stands for step**2 map pixels: the same ground is found or not either way."""
+    relative, _, k = noisy_ground(0, height=256, width=768, noise=0.0)
+    ground_pixels = int(torch.isfinite(relative).sum())  # everything below the horizon is road
+    for most in (None, 2**14):
+        assert ground_plane(relative, k, min_pixels=ground_pixels // 2, max_pixels=most)[2].item()
+        assert not ground_plane(relative, k, min_pixels=2 * ground_pixels, max_pixels=most)[2].item()
 
 
 # ----------------------------------------------------------------------------------------------

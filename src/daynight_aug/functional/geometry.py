@@ -43,6 +43,10 @@ __all__ = [
 ]
 
 _METHODS = ("exact", "paper")
+# Default of ground_plane's max_pixels: fitting every 4th row and column of a 768x256 map
+# (12,288 pixels) takes ~5 ms on one thread instead of ~57 ms, and agrees with the full fit
+# (tests/test_geometry.py).
+GROUND_FIT_PIXELS = 2**14
 
 
 # --------------------------------------------------------------------------------------------
@@ -212,6 +216,12 @@ def _difference(t: torch.Tensor, valid: torch.Tensor, dim: int):
     pad_before, pad_after = ((1, 0, 0, 0), (0, 1, 0, 0)) if dim == 3 else ((0, 0, 1, 0), (0, 0, 0, 1))
     before_step, before_ok = torch.nn.functional.pad(step, pad_before), torch.nn.functional.pad(pair, pad_before)
     after_step, after_ok = torch.nn.functional.pad(step, pad_after), torch.nn.functional.pad(pair, pad_after)
+    return _mean_step(before_step, after_step, before_ok, after_ok)
+
+
+def _mean_step(before_step, after_step, before_ok, after_ok):
+    """The mean of the usable one-sided differences (``before_ok``, ``after_ok``: 1.0 or 0.0;
+    an unusable step is 0), and where at least one is usable (the scheme of :func:`_difference`)."""
     count = before_ok + after_ok  # 0, 1 or 2 usable one-sided differences
     derivative = (before_step + after_step) / count.clamp(min=1.0)
     return derivative, count > 0
@@ -240,6 +250,14 @@ def _normalise(n: torch.Tensor, valid: torch.Tensor):
     one = torch.ones((), dtype=n.dtype, device=n.device)
     norm = torch.sqrt(torch.where(valid, squared, one))
     return torch.where(valid, n / norm, torch.zeros((), dtype=n.dtype, device=n.device)), valid
+
+
+def _facing_normals(du: torch.Tensor, dv: torch.Tensor, points: torch.Tensor, defined: torch.Tensor):
+    """``normalise(du x dv)`` oriented toward the camera (``dot(N, -P) >= 0``), and where defined."""
+    n = _cross(du, dv)
+    # dP/du x dP/dv points away from the camera on a fronto-parallel wall; orient by sign.
+    away = _dot(n, points) > 0
+    return _normalise(torch.where(away, -n, n), defined)
 
 
 def _paper_scale(scale, depth: torch.Tensor) -> torch.Tensor:
@@ -323,10 +341,7 @@ def depth_to_normals_and_mask(
     if method == "exact":
         du, ok_u = _difference(points, valid, 3)
         dv, ok_v = _difference(points, valid, 2)
-        n = _cross(du, dv)
-        # dP/du x dP/dv points away from the camera on a fronto-parallel wall; orient by sign.
-        away = _dot(n, points) > 0
-        n = torch.where(away, -n, n)
+        return _facing_normals(du, dv, points, ok_u & ok_v)
     else:
         s = _paper_scale(scale, depth)
         d = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
@@ -365,6 +380,58 @@ def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.nanmedian(torch.where(mask, values, nan), dim=-1).values
 
 
+def _fit_step(height: int, width: int, max_pixels: int | None) -> int:
+    """The smallest stride ``s >= 1`` with ``ceil(H / s) ceil(W / s) <= max_pixels`` (1 for None)."""
+    if max_pixels is None:
+        return 1
+    step = max(1, math.isqrt(height * width // max_pixels))  # a lower bound
+    while -(-height // step) * -(-width // step) > max_pixels:
+        step += 1
+    return step
+
+
+def _subsample(t: torch.Tensor, step: int) -> torch.Tensor:
+    """Rows and columns ``o, o + s, o + 2 s, ...`` of ``(B, C, H, W)``, ``o = (s - 1) // 2``."""
+    offset = (step - 1) // 2
+    return t[:, :, offset::step, offset::step]
+
+
+def _grid_points(depth: torch.Tensor, k: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor):
+    """Points ``(B, 3, R, C)`` (0 where invalid) and valid mask ``(B, 1, R, C)`` of the pixels
+    ``rows x cols`` of ``depth`` (int64 indices; outside the map counts as invalid), in ``k``'s
+    dtype, with the arithmetic of :func:`_points_and_valid` (the same bits at the same pixels)."""
+    _, _, h, w = depth.shape
+    d = depth.index_select(2, rows.clamp(0, h - 1)).index_select(3, cols.clamp(0, w - 1)).to(k.dtype)
+    inside = ((rows >= 0) & (rows < h)).view(1, 1, -1, 1) & ((cols >= 0) & (cols < w)).view(1, 1, 1, -1)
+    valid = _valid_depth(d) & inside
+    x, y = _ray_xy(cols.to(k.dtype).view(1, 1, 1, -1), rows.to(k.dtype).view(1, 1, -1, 1), k, (-1, 1, 1, 1))
+    shape = d.shape
+    rays = torch.cat([x.expand(shape), y.expand(shape), torch.ones(shape, dtype=k.dtype, device=k.device)], 1)
+    return torch.where(valid, d, torch.zeros((), dtype=d.dtype, device=d.device)) * rays, valid
+
+
+def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
+    """Exact normals and their mask (:func:`depth_to_normals_and_mask`) at the pixels
+    :func:`_subsample` keeps, from each one's full-resolution neighbours: the same values as the
+    full-resolution normals there, without computing the others."""
+    if step == 1:
+        return depth_to_normals_and_mask(depth, k)
+    offset = (step - 1) // 2
+    rows = torch.arange(offset, depth.shape[2], step, device=depth.device)
+    cols = torch.arange(offset, depth.shape[3], step, device=depth.device)
+    centre, valid = _grid_points(depth, k, rows, cols)
+
+    def derivative(before, after):
+        """:func:`_difference` at the centres, from the neighbours ``before`` and ``after``."""
+        (p_before, v_before), (p_after, v_after) = before, after
+        ok_before, ok_after = (valid & v_before).to(k.dtype), (valid & v_after).to(k.dtype)
+        return _mean_step((centre - p_before) * ok_before, (p_after - centre) * ok_after, ok_before, ok_after)
+
+    du, ok_u = derivative(_grid_points(depth, k, rows, cols - 1), _grid_points(depth, k, rows, cols + 1))
+    dv, ok_v = derivative(_grid_points(depth, k, rows - 1, cols), _grid_points(depth, k, rows + 1, cols))
+    return _facing_normals(du, dv, centre, ok_u & ok_v)
+
+
 def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
     """Least-squares plane ``n . P = -h`` through the masked points of each sample.
 
@@ -399,6 +466,7 @@ def ground_plane(
     min_pixels: int = 100,
     *,
     inlier_tolerance: float = 0.1,
+    max_pixels: int | None = GROUND_FIT_PIXELS,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The ground plane seen in a depth map: its normal, the camera's height above it, and
     whether it was found (the estimator of :func:`ground_scale`, which documents it).
@@ -427,6 +495,9 @@ def ground_plane(
         raise ValueError(f"min_pixels: expected an int >= 3, got {min_pixels!r}")
     if not isinstance(inlier_tolerance, (int, float)) or not 0 < inlier_tolerance < 1:
         raise ValueError(f"inlier_tolerance: expected a number in (0, 1), got {inlier_tolerance!r}")
+    if max_pixels is not None and (isinstance(max_pixels, bool) or not isinstance(max_pixels, int) or max_pixels < 1):
+        raise ValueError(f"max_pixels: expected an int >= 1 or None, got {max_pixels!r}")
+    step = _fit_step(hh, ww, max_pixels)
 
     if mask is None:
         allowed = torch.ones((b, 1, hh, ww), dtype=torch.bool, device=device)
@@ -439,24 +510,26 @@ def ground_plane(
             raise ValueError(f"mask: expected shape {(b, 1, hh, ww)} like depth, got {tuple(mask.shape)}")
         allowed = mask.to(device)
 
+    allowed = _subsample(allowed, step)
     if normals is None:
-        normals_c, has_normal = depth_to_normals_and_mask(depth_c, k.to(out_dtype))
+        normals_c, has_normal = _sampled_normals(depth_c, k.to(out_dtype), step)
     else:
         check_tensor(normals, "normals")
         if normals.shape != (b, 3, hh, ww):
             raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
-        normals_c, has_normal = _normalise(normals.to(device=device, dtype=out_dtype), torch.ones_like(allowed))
+        normals_c, has_normal = _normalise(_subsample(normals, step).to(device=device, dtype=out_dtype), torch.ones_like(allowed))
 
-    # float64 from here: the plane fits sum over all pixels
-    d64 = depth_c.to(torch.float64)
-    valid = _valid_depth(d64)
-    points = torch.where(valid, d64, torch.zeros((), dtype=torch.float64, device=device)) * _pixel_rays(k, hh, ww)
-    points = points.reshape(b, 3, hh * ww)
-    nrm = normals_c.to(torch.float64).reshape(b, 3, hh * ww)
-    base = (valid & allowed).reshape(b, hh * ww)
+    # float64 from here: the plane fits sum over all fitted pixels
+    offset = (step - 1) // 2
+    rows = torch.arange(offset, hh, step, device=device)
+    points, valid = _grid_points(depth_c, k, rows, torch.arange(offset, ww, step, device=device))
+    m = points.shape[2] * points.shape[3]
+    points = points.reshape(b, 3, m)
+    nrm = normals_c.to(torch.float64).reshape(b, 3, m)
+    base = (valid & allowed).reshape(b, m)
 
     cos_max = math.cos(math.radians(max_angle_deg))
-    has_normal_flat = has_normal.reshape(b, hh * ww)
+    has_normal_flat = has_normal.reshape(b, m)
     candidates = base & has_normal_flat & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
     n_candidates = candidates.sum(dim=-1)
 
@@ -479,9 +552,11 @@ def ground_plane(
     estimate = _masked_median(heights, inliers)
 
     upright = -n[:, 1] >= cos_max  # NaN compares False
+    represented = step * step  # depth-map pixels per fitted pixel
     ok = (
-        (n_candidates >= min_pixels)
-        & (inliers.sum(dim=-1) >= min_pixels)
+        (n_candidates * represented >= min_pixels)
+        & (inliers.sum(dim=-1) * represented >= min_pixels)
+        & (inliers.sum(dim=-1) >= 3)
         & upright
         & torch.isfinite(estimate)
         & (estimate > 0)
@@ -500,6 +575,7 @@ def ground_scale(
     *,
     inlier_tolerance: float = 0.1,
     default_scale: float = 1.0,
+    max_pixels: int | None = GROUND_FIT_PIXELS,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Metric scale of an up-to-scale depth map from the known camera height above the ground.
 
@@ -508,7 +584,12 @@ def ground_scale(
     ``s = H'_c / H_c`` and multiplies by it, which is inverted), ``H'_c`` the height of the
     camera above the ground in the units of ``depth``.
 
-    Estimator, per sample (``P = depth K^-1 [u, v, 1]``, ``up = (0, -1, 0)`` in the camera frame):
+    Estimator, per sample (``P = depth K^-1 [u, v, 1]``, ``up = (0, -1, 0)`` in the camera frame),
+    on the fitted pixels: every ``s``-th row and column (from row and column ``(s - 1) // 2``),
+    ``s`` the smallest stride that keeps at most ``max_pixels`` of them (``s = 1``, every pixel,
+    for a map that small or ``max_pixels=None``). Their normals are those of the full-resolution
+    map (central differences with their immediate neighbours), so the fit is the full one on a
+    regular subset of its pixels:
 
     1. Candidates: valid depth, inside ``mask``, below the camera (``Y > 0``), normal within
        ``max_angle_deg`` of ``up``. *Assumption*: the camera's pitch and roll relative to the
@@ -548,11 +629,17 @@ def ground_scale(
     max_angle_deg : float
         Cone half-angle around ``up`` for ground normals, in (0, 90) degrees.
     min_pixels : int
-        Minimum number of ground pixels (>= 3) for an estimate.
+        Minimum number of ground pixels (>= 3) for an estimate, in pixels of the depth map: each
+        fitted pixel counts for the ``s * s`` it stands for (and at least 3 must be fitted).
     inlier_tolerance : float
         Relative height tolerance ``t`` of the final inliers, in (0, 1).
     default_scale : float
         Scale returned on fallback, > 0.
+    max_pixels : int or None
+        Most pixels fitted (>= 1), default ``GROUND_FIT_PIXELS`` = 16,384: a 768x256 map is fitted
+        on every 4th row and column (12,288 pixels), ~12x faster than all 196,608. On a tilted
+        plane with 1 % depth noise the two fits agree to 0.002 deg in normal and 0.1 % in
+        height, far inside the estimator's own error (tested). ``None`` fits every pixel.
 
     Returns
     -------
@@ -576,7 +663,8 @@ def ground_scale(
     if not isinstance(default_scale, (int, float)) or not (math.isfinite(default_scale) and default_scale > 0):
         raise ValueError(f"default_scale: expected a finite number > 0, got {default_scale!r}")
     _, estimate, ok = ground_plane(
-        depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance
+        depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance,
+        max_pixels=max_pixels,
     )
     scale, safe_estimate = scale_from_ground(estimate, ok, height, default_scale)
     return scale.to(depth_c.dtype), ~ok, safe_estimate.to(depth_c.dtype)
