@@ -12,7 +12,8 @@ import torch.nn.functional as F
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import geometry, shading
+from ..functional import geometry, kernels, shading
+from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
@@ -470,21 +471,31 @@ class BrightnessPeak(RandomTransform):
 
         Shaded at ``shading_scale`` of the resolution (nearest-neighbour depth, area-averaged
         image for the material, intrinsics rescaled), then upsampled bilinearly. Samples whose
-        scale could not be recovered (``params.scale_fallback``) get none.
+        scale could not be recovered (``params.scale_fallback``) get none. On CPU, physical
+        lighting with exact normals runs as one fused kernel (``functional.kernels.shading``)
+        of the same math; the torch ops are the reference, the CUDA path and the fallback.
         """
         h, w = image.shape[-2:]
         small = (max(1, round(h * self.shading_scale)), max(1, round(w * self.shading_scale)))
-        depth_s, image_s, k_s = metric_depth, image, intrinsics
-        if small != (h, w):
-            depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
-            image_s = F.interpolate(image, size=small, mode="area")
-            k_s = geometry.resize_intrinsics(intrinsics, (h, w), small)
-        points = geometry.backproject(depth_s, k_s)
-        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
-        points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
+        k_s = intrinsics if small == (h, w) else geometry.resize_intrinsics(intrinsics, (h, w), small)
         lit = params.light_mask & ~params.scale_fallback[:, None]
         colour = light_colour(lights)[:, None, :].expand(-1, params.light_mask.shape[1], -1)
         position = params.light_position.to(image)
+        intensity = params.light_intensity.to(image) * lit * self.reflection_gain
+        if self._fused_shading_applies(image, metric_depth):
+            fused = shading_kernel.fused_reflections(
+                image, metric_depth, k_s, small, params.gamma.to(image), position, colour, intensity,
+                self.shininess, self.specular_f0, self.min_light_distance,
+            )
+            if fused is not None:
+                return fused
+        depth_s, image_s = metric_depth, image
+        if small != (h, w):
+            depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
+            image_s = F.interpolate(image, size=small, mode="area")
+        points = geometry.backproject(depth_s, k_s)
+        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
+        points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
         if self.lighting == "paper":
             diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
             shaded = shading.phong_reflections(
@@ -494,13 +505,22 @@ class BrightnessPeak(RandomTransform):
         else:
             rho = shading.albedo(safe_pow(image_s, params.gamma.to(image).reshape(-1, 1, 1, 1)))
             shaded = shading.physical_reflections(
-                points, normals, rho, position, colour, params.light_intensity.to(image) * lit * self.reflection_gain,
-                self.shininess, self.specular_f0, self.min_light_distance,
+                points, normals, rho, position, colour, intensity, self.shininess, self.specular_f0, self.min_light_distance,
             )
         if small == (h, w):
             return shaded
         valid_full = torch.isfinite(metric_depth) & (metric_depth > 0)
         return F.interpolate(shaded, size=(h, w), mode="bilinear", align_corners=False) * valid_full
+
+    def _fused_shading_applies(self, image, metric_depth) -> bool:
+        """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact
+        normals, float32 CPU tensors without autograd, kernels enabled."""
+        tensors = (image, metric_depth)
+        return (
+            self.lighting == "physical" and self.normals == "exact" and kernels.enabled()
+            and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+            and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
+        )
 
     def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.

@@ -55,8 +55,14 @@ def run(kernel, *args) -> bool:
         return False
 
 
-def jit(function):
-    """numba ``njit(cache=True, nogil=True)``, or the plain function where numba is missing."""
+def jit(function=None, *, error_model: str = "python"):
+    """numba ``njit(cache=True, nogil=True)``, or the plain function where numba is missing.
+
+    ``@jit(error_model="numpy")``: a float division by zero gives inf or NaN as in numpy and
+    torch instead of raising, which also lets LLVM vectorise loops that divide.
+    """
+    if function is None:
+        return lambda f: jit(f, error_model=error_model)
     if numba is None:  # pragma: no cover
         return function
-    return numba.njit(cache=True, nogil=True)(function)
+    return numba.njit(cache=True, nogil=True, error_model=error_model)(function)
