@@ -396,18 +396,29 @@ def _subsample(t: torch.Tensor, step: int) -> torch.Tensor:
     return t[:, :, offset::step, offset::step]
 
 
-def _grid_points(depth: torch.Tensor, k: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor):
-    """Points ``(B, 3, R, C)`` (0 where invalid) and valid mask ``(B, 1, R, C)`` of the pixels
-    ``rows x cols`` of ``depth`` (int64 indices; outside the map counts as invalid), in ``k``'s
-    dtype, with the arithmetic of :func:`_points_and_valid` (the same bits at the same pixels)."""
-    _, _, h, w = depth.shape
-    d = depth.index_select(2, rows.clamp(0, h - 1)).index_select(3, cols.clamp(0, w - 1)).to(k.dtype)
-    inside = ((rows >= 0) & (rows < h)).view(1, 1, -1, 1) & ((cols >= 0) & (cols < w)).view(1, 1, 1, -1)
-    valid = _valid_depth(d) & inside
-    x, y = _ray_xy(cols.to(k.dtype).view(1, 1, 1, -1), rows.to(k.dtype).view(1, 1, -1, 1), k, (-1, 1, 1, 1))
-    shape = d.shape
-    rays = torch.cat([x.expand(shape), y.expand(shape), torch.ones(shape, dtype=k.dtype, device=k.device)], 1)
-    return torch.where(valid, d, torch.zeros((), dtype=d.dtype, device=d.device)) * rays, valid
+def _grid_points(depth: torch.Tensor, k: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor, border: int = 0):
+    """Points ``(B, 3, *S)`` (0 where invalid) and valid mask ``(B, 1, *S)`` of the pixels
+    ``(rows, cols)``: int64 indices broadcasting to the shape ``S``, into ``depth`` padded by
+    ``border`` pixels on each side (so ``-border`` is a valid index), in ``k``'s dtype, with the
+    arithmetic of :func:`_points_and_valid` (the same bits at the same pixels)."""
+    b, _, h, w = depth.shape
+    index = ((rows + border) * w + (cols + border)).expand(torch.broadcast_shapes(rows.shape, cols.shape))
+    d = depth.reshape(b, 1, h * w).index_select(2, index.reshape(-1)).reshape(b, 1, *index.shape).to(k.dtype)
+    valid = _valid_depth(d)
+    d = torch.where(valid, d, torch.zeros((), dtype=d.dtype, device=d.device))
+    x, y = _ray_xy(cols.to(k.dtype), rows.to(k.dtype), k, (-1,) + (1,) * (d.ndim - 1))
+    return torch.cat([d * x, d * y, d], 1), valid
+
+
+def _sampled_pixels(height: int, width: int, step: int, device):
+    """Row ``(R, 1)`` and column ``(1, C)`` indices of the pixels :func:`_subsample` keeps."""
+    offset = (step - 1) // 2
+    rows = torch.arange(offset, height, step, device=device)
+    return rows[:, None], torch.arange(offset, width, step, device=device)[None, :]
+
+
+# the stencil of the exact normals: the pixel, then its neighbours left, right, above, below
+_STENCIL = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
 
 
 def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
@@ -416,19 +427,20 @@ def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     full-resolution normals there, without computing the others."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
-    offset = (step - 1) // 2
-    rows = torch.arange(offset, depth.shape[2], step, device=depth.device)
-    cols = torch.arange(offset, depth.shape[3], step, device=depth.device)
-    centre, valid = _grid_points(depth, k, rows, cols)
+    rows, cols = _sampled_pixels(depth.shape[2], depth.shape[3], step, depth.device)
+    shift = torch.tensor(_STENCIL, device=depth.device)[:, :, None, None]  # (5, 2, 1, 1)
+    outside = torch.nn.functional.pad(depth, (1, 1, 1, 1))  # 0: invalid, like the map's borders
+    points, valid = _grid_points(outside, k, rows + shift[:, 0], cols + shift[:, 1], border=1)  # (B, *, 5, R, C)
+    centre, ok = points[:, :, 0], valid[:, :, 0]
 
-    def derivative(before, after):
-        """:func:`_difference` at the centres, from the neighbours ``before`` and ``after``."""
-        (p_before, v_before), (p_after, v_after) = before, after
-        ok_before, ok_after = (valid & v_before).to(k.dtype), (valid & v_after).to(k.dtype)
-        return _mean_step((centre - p_before) * ok_before, (p_after - centre) * ok_after, ok_before, ok_after)
+    def derivative(before: int, after: int):
+        """:func:`_difference` at the centres, from the stencil's neighbours ``before``, ``after``."""
+        ok_before, ok_after = (ok & valid[:, :, before]).to(k.dtype), (ok & valid[:, :, after]).to(k.dtype)
+        steps = (centre - points[:, :, before]) * ok_before, (points[:, :, after] - centre) * ok_after
+        return _mean_step(*steps, ok_before, ok_after)
 
-    du, ok_u = derivative(_grid_points(depth, k, rows, cols - 1), _grid_points(depth, k, rows, cols + 1))
-    dv, ok_v = derivative(_grid_points(depth, k, rows - 1, cols), _grid_points(depth, k, rows + 1, cols))
+    du, ok_u = derivative(1, 2)
+    dv, ok_v = derivative(3, 4)
     return _facing_normals(du, dv, centre, ok_u & ok_v)
 
 
@@ -520,9 +532,7 @@ def ground_plane(
         normals_c, has_normal = _normalise(_subsample(normals, step).to(device=device, dtype=out_dtype), torch.ones_like(allowed))
 
     # float64 from here: the plane fits sum over all fitted pixels
-    offset = (step - 1) // 2
-    rows = torch.arange(offset, hh, step, device=device)
-    points, valid = _grid_points(depth_c, k, rows, torch.arange(offset, ww, step, device=device))
+    points, valid = _grid_points(depth_c, k, *_sampled_pixels(hh, ww, step, device))
     m = points.shape[2] * points.shape[3]
     points = points.reshape(b, 3, m)
     nrm = normals_c.to(torch.float64).reshape(b, 3, m)
