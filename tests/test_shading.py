@@ -111,3 +111,17 @@ def test_real_depth_reflections_fall_off_with_distance_and_skip_invalid_pixels()
     lit = valid[0, 0] & (out[0].sum(0) > 0)
     near = lit & (r < r[lit].median())
     assert out[0].sum(0)[near].mean() > 2 * out[0].sum(0)[lit & ~near].mean()
+
+
+@pytest.mark.parametrize("size, new_size", [((128, 384), (256, 768)), ((18, 26), (37, 53)), ((5, 7), (5, 7)), ((1, 1), (3, 4)), ((9, 12), (4, 5))])
+def test_upsample_on_cpu_equals_bilinear_interpolation(size, new_size):
+    from daynight_aug.functional.shading import upsample
+
+    x = torch.rand(2, 3, *size, generator=torch.Generator().manual_seed(0)) * 4.0
+    reference = F.interpolate(x, size=new_size, mode="bilinear", align_corners=False)
+    out = upsample(x, new_size)
+    assert out.shape == reference.shape and (out - reference).abs().max() <= 1e-5
+    grad = x.clone().requires_grad_()
+    upsample(grad, new_size).sum().backward()  # autograd: the torch path
+    assert torch.isfinite(grad.grad).all()
+    assert torch.equal(upsample(x.double(), new_size), F.interpolate(x.double(), size=new_size, mode="bilinear", align_corners=False))

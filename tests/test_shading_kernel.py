@@ -72,11 +72,12 @@ def test_kernel_equals_the_torch_path_on_a_real_photo(motorcycle_small, shading_
         params = bp.resolve(bp.sample_params(1, gen(key)), image, **aux)
         out = bp.apply(image, params, **aux)
         assert_close(out, torch_path(monkeypatch, bp.apply, image, params, **aux))
-        # the reflections themselves (linear radiance, up to a few white levels): relative 1e-5
+        # the reflections themselves (linear radiance, up to tens of white levels): relative
+        # 5e-5 (the torch path upsamples with OpenCV, which places samples in float64)
         lights = bp.light_sources(params, "cpu")
         fused = bp.reflections(image, params, lights, depth, k[None])
         reference = torch_path(monkeypatch, bp.reflections, image, params, lights, depth, k[None])
-        assert fused.max() > 0.01 and ((fused - reference).abs() <= 1e-5 * (1 + reference.abs())).all()
+        assert fused.max() > 0.01 and ((fused - reference).abs() <= 5e-5 * (1 + reference.abs())).all()
     assert len(calls) == 6
 
 
@@ -98,7 +99,7 @@ def test_kernel_equals_the_torch_path_with_holes_a_batch_and_a_skipped_sample(mo
     invalid = ~(torch.isfinite(depth) & (depth > 0)).expand_as(fused)
     assert torch.equal(fused[invalid], torch.zeros_like(fused[invalid]))
     reference = torch_path(monkeypatch, bp.reflections, image, params, lights, metric, k)
-    assert ((fused - reference).abs() <= 1e-5 * (1 + reference.abs())).all()
+    assert ((fused - reference).abs() <= 5e-5 * (1 + reference.abs())).all()
 
 
 def test_a_batch_gives_its_samples_and_two_threads_give_the_same(monkeypatch):

@@ -460,9 +460,12 @@ class BrightnessPeak(RandomTransform):
 
     def _background_factor(self, params, metric_depth) -> torch.Tensor:
         """(B, 1, H, W): ``background_darken`` on sky and far pixels (invalid depth or beyond
-        ``far_depth``), 1 elsewhere; applied to the day image before Eq. 4."""
-        far = ~(torch.isfinite(metric_depth) & (metric_depth > 0) & (metric_depth <= self.far_depth))
+        ``far_depth``), 1 elsewhere; applied to the day image before Eq. 4. On CPU, where no
+        sample darkens its background (the default), a 0-dim 1 (no full-image passes)."""
         factor = params.background_darken.to(metric_depth).reshape(-1, 1, 1, 1)
+        if metric_depth.device.type == "cpu" and bool((factor == 1).all()):  # no host sync on CPU
+            return torch.ones((), dtype=metric_depth.dtype)
+        far = ~(torch.isfinite(metric_depth) & (metric_depth > 0) & (metric_depth <= self.far_depth))
         return torch.where(far, factor, torch.ones((), dtype=metric_depth.dtype, device=metric_depth.device))
 
     def reflections(self, image, params, lights, metric_depth, intrinsics) -> torch.Tensor:
@@ -510,7 +513,7 @@ class BrightnessPeak(RandomTransform):
         if small == (h, w):
             return shaded
         valid_full = torch.isfinite(metric_depth) & (metric_depth > 0)
-        return F.interpolate(shaded, size=(h, w), mode="bilinear", align_corners=False) * valid_full
+        return shading.upsample(shaded, (h, w)) * valid_full
 
     def _fused_shading_applies(self, image, metric_depth) -> bool:
         """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact
