@@ -10,7 +10,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daynight_aug.functional import geometry
+from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional.kernels import geometry as geometry_kernel
 from daynight_aug.functional.geometry import (
     backproject,
     depth_to_normals,
@@ -483,11 +484,15 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
     """At the fitted pixels the normals are the full-resolution ones, bit for bit, invalid
     disparity and borders included (real data), and the subsample never exceeds max_pixels."""
     depth, k = motorcycle()
-    depth, k = depth.float(), k.float()
+    depth, k = torch.cat([depth, depth.flip(-1) * 2]).float(), k.float().expand(2, 3, 3)
     full, full_valid = depth_to_normals_and_mask(depth, k)
     for step in (2, 3, 4, 7):
-        normals, valid = geometry._sampled_normals(depth, k, step)
+        with pytest.MonkeyPatch.context() as m:  # the torch path: bit for bit
+            m.setenv(kernels.ENV_SWITCH, "0")
+            normals, valid = geometry._sampled_normals(depth, k, step)
         assert torch.equal(normals, geometry._subsample(full, step)) and torch.equal(valid, geometry._subsample(full_valid, step))
+        fused, fused_valid = geometry._sampled_normals(depth, k, step)  # the CPU kernel: to 1 ulp
+        assert torch.equal(fused_valid, valid) and (fused - normals).abs().max() <= 2.5e-7
     for h, w, most in ((256, 768, 2**14), (500, 741, 2**14), (7, 5, 6), (3, 3, 1), (64, 64, 4096)):
         step = geometry._fit_step(h, w, most)
         kept = geometry._subsample(torch.zeros(1, 1, h, w), step).numel()
@@ -495,6 +500,34 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
     assert geometry._fit_step(256, 768, 2**14) == 4 and geometry._fit_step(256, 768, None) == 1
     with pytest.raises(ValueError, match="max_pixels"):
         ground_plane(depth, k, max_pixels=0)
+
+
+def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
+    """The stencil normals' CPU kernel and the torch path fit the same plane (real and synthetic
+    depth, a batch); a kernel that fails falls back to the torch path."""
+    relative, _, k = noisy_ground(1, height=256, width=768)
+    real, k_real = motorcycle()
+    cases = [(torch.cat([relative, relative * 3]), k.expand(2, 3, 3)), (real.float() * 0.01, k_real.float())]
+    calls = []
+    real_kernel = geometry_kernel.stencil_normals_
+    monkeypatch.setattr(geometry_kernel, "stencil_normals_", lambda *a: calls.append(1) or real_kernel(*a))
+    for depth, kk in cases:
+        fused = ground_plane(depth, kk)
+        with monkeypatch.context() as m:
+            m.setenv(kernels.ENV_SWITCH, "0")
+            reference = ground_plane(depth, kk)
+        assert torch.equal(fused[2], reference[2])
+        assert torch.allclose(fused[0], reference[0], atol=1e-9) and torch.allclose(fused[1], reference[1], rtol=1e-9)
+    assert len(calls) == 2
+    monkeypatch.setattr(kernels, "_failed", [])
+
+    def broken(*args):
+        raise RuntimeError("no LLVM here")
+
+    monkeypatch.setattr(geometry_kernel, "stencil_normals_", broken)
+    with pytest.warns(RuntimeWarning, match="CPU kernel broken failed"):
+        fallback = ground_plane(*cases[1])
+    assert torch.equal(fallback[1], reference[1]) and not kernels.enabled()
 
 
 def test_min_pixels_counts_depth_map_pixels_when_subsampled():

@@ -28,6 +28,8 @@ import math
 import torch
 
 from .._checks import as_batch_param, check_tensor
+from . import kernels
+from .kernels import geometry as geometry_kernel
 
 __all__ = [
     "backproject",
@@ -424,9 +426,14 @@ _STENCIL = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
 def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     """Exact normals and their mask (:func:`depth_to_normals_and_mask`) at the pixels
     :func:`_subsample` keeps, from each one's full-resolution neighbours: the same values as the
-    full-resolution normals there, without computing the others."""
+    full-resolution normals there, without computing the others. On CPU, float32 runs as one
+    numba loop (``kernels.geometry``), the same operations in the same order."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
+    if depth.device.type == "cpu" and depth.dtype == torch.float32 and kernels.enabled():
+        fused = geometry_kernel.stencil_normals(depth, k, step)
+        if fused is not None:
+            return fused
     rows, cols = _sampled_pixels(depth.shape[2], depth.shape[3], step, depth.device)
     shift = torch.tensor(_STENCIL, device=depth.device)[:, :, None, None]  # (5, 2, 1, 1)
     outside = torch.nn.functional.pad(depth, (1, 1, 1, 1))  # 0: invalid, like the map's borders
