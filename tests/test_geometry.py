@@ -530,6 +530,22 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
     assert torch.equal(fallback[1], reference[1]) and not kernels.enabled()
 
 
+def test_masked_median_kernel_selects_the_element_nanmedian_selects():
+    g = torch.Generator().manual_seed(3)
+    values = torch.randn(6, 501, generator=g, dtype=F64).round(decimals=1)  # many ties
+    values[1, ::3] = math.nan  # NaN inside the mask is ignored, as by nanmedian
+    mask = torch.rand(6, 501, generator=g) < 0.5
+    mask[2] = False  # empty: NaN
+    mask[3] = False
+    mask[3, :4] = True  # even count: the lower middle element
+    for dtype in (F64, torch.float32):
+        v = values.to(dtype)
+        expected = torch.nanmedian(torch.where(mask, v, torch.full_like(v, math.nan)), dim=-1).values
+        got = geometry_kernel.masked_median(v, mask)
+        assert got.dtype == dtype and torch.equal(got.nan_to_num(-9.0), expected.nan_to_num(-9.0))
+        assert torch.equal(geometry._masked_median(v, mask).nan_to_num(-9.0), expected.nan_to_num(-9.0))
+
+
 def test_min_pixels_counts_depth_map_pixels_when_subsampled():
     """Each fitted pixel stands for step**2 map pixels: the same ground is found or not either way."""
     relative, _, k = noisy_ground(0, height=256, width=768, noise=0.0)

@@ -1,9 +1,11 @@
-"""The ground fit's subsampled exact normals in one loop (numba).
+"""The ground fit's subsampled exact normals in one loop, and its masked medians (numba).
 
 :func:`stencil_normals` is ``geometry._sampled_normals`` for float32 depth: at every ``step``-th
 row and column (from ``(step - 1) // 2``) the exact normal of the full-resolution map, from the
 pixel and its four immediate neighbours (central differences, one-sided next to invalid pixels
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
+:func:`masked_median` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
+selection over the masked values of each row: the same element, 2-3x faster.
 """
 
 from __future__ import annotations
@@ -80,3 +82,25 @@ def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     valid = torch.empty(b, 1, rows, cols, dtype=torch.bool)
     done = run(stencil_normals_, depth[:, 0].contiguous().numpy(), entries.numpy(), step, normals.numpy(), valid[:, 0].numpy())
     return (normals, valid) if done else None
+
+
+@jit
+def masked_median_(values, mask, out):
+    """``out[b]`` = the lower median of the non-NaN ``values[b]`` where ``mask[b]`` (the element
+    ``(n - 1) // 2`` of their sorted list), NaN where there are none; ``values`` (B, M) float."""
+    chosen = np.empty(values.shape[1], values.dtype)
+    for b in range(values.shape[0]):
+        n = 0
+        for i in range(values.shape[1]):
+            if mask[b, i] and not np.isnan(values[b, i]):
+                chosen[n] = values[b, i]
+                n += 1
+        out[b] = np.nan if n == 0 else np.partition(chosen[:n], (n - 1) // 2)[(n - 1) // 2]
+
+
+def masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | None:
+    """:func:`masked_median_` on CPU ``values`` (B, M) and bool ``mask`` (B, M): ``(B,)`` in the
+    dtype of ``values``, or None if the kernel failed."""
+    out = torch.empty(values.shape[0], dtype=values.dtype)
+    done = run(masked_median_, values.contiguous().numpy(), mask.contiguous().numpy(), out.numpy())
+    return out if done else None
