@@ -19,21 +19,22 @@ from . import jit, run
 
 
 @jit(error_model="numpy")
-def _point(depth, fx, skew, cx, fy, cy, row, col):
-    """``(X, Y, Z, 1.0)`` of pixel (row, col) of ``depth`` (H, W) where its depth is valid, else
-    ``(0, 0, 0, 0.0)`` (also outside the map)."""
+def _row_points(depth, fx, skew, cx, fy, cy, row, start, step, out):
+    """``out`` (4, C) = (X, Y, Z, 1.0) of the pixels ``(row, start + j step)`` of ``depth``
+    (H, W) where the depth is valid, else (0, 0, 0, 0.0) (also outside the map)."""
     h, w = depth.shape
-    d = depth[row, col] if 0 <= row < h and 0 <= col < w else np.float32(0.0)
-    ok = d > 0 and d < np.inf  # finite and positive (False for NaN)
-    d = d if ok else np.float32(0.0)
+    zero, one = np.float32(0.0), np.float32(1.0)
     y = (np.float32(row) - cy) / fy
-    return d * ((np.float32(col) - cx - skew * y) / fx), d * y, d, np.float32(1.0) if ok else np.float32(0.0)
-
-
-@jit(error_model="numpy")
-def _derivative(centre, before, after, weight_before, weight_after):
-    """``geometry._difference`` at one pixel from its neighbours' coordinates and weights."""
-    return ((centre - before) * weight_before + (after - centre) * weight_after) / max(weight_before + weight_after, np.float32(1.0))
+    inside = 0 <= row < h
+    for j in range(out.shape[1]):
+        col = start + j * step
+        d = depth[row, col] if inside and 0 <= col < w else zero
+        ok = d > 0 and d < np.inf  # finite and positive (False for NaN)
+        d = d if ok else zero
+        out[0, j] = d * ((np.float32(col) - cx - skew * y) / fx)
+        out[1, j] = d * y
+        out[2, j] = d
+        out[3, j] = one if ok else zero
 
 
 @jit(error_model="numpy")
@@ -43,33 +44,42 @@ def stencil_normals_(depth, k, step, normals, valid):
     batch, rows, cols = valid.shape
     offset = (step - 1) // 2
     zero, one = np.float32(0.0), np.float32(1.0)
+    # the stencil's points along a sampled row: centre, left, right, above, below
+    stencil = np.empty((5, 4, cols), np.float32)
+    c, l, r, u, d = stencil[0], stencil[1], stencil[2], stencil[3], stencil[4]
     for b in range(batch):
         plane = depth[b]
         fx, skew, cx, fy, cy = k[b, 0], k[b, 1], k[b, 2], k[b, 3], k[b, 4]
         for i in range(rows):
             row = offset + i * step
+            _row_points(plane, fx, skew, cx, fy, cy, row, offset, step, c)
+            _row_points(plane, fx, skew, cx, fy, cy, row, offset - 1, step, l)
+            _row_points(plane, fx, skew, cx, fy, cy, row, offset + 1, step, r)
+            _row_points(plane, fx, skew, cx, fy, cy, row - 1, offset, step, u)
+            _row_points(plane, fx, skew, cx, fy, cy, row + 1, offset, step, d)
+            out_x, out_y, out_z, out_valid = normals[b, 0, i], normals[b, 1, i], normals[b, 2, i], valid[b, i]
             for j in range(cols):
-                col = offset + j * step
-                x, y, z, centre = _point(plane, fx, skew, cx, fy, cy, row, col)
-                xl, yl, zl, left = _point(plane, fx, skew, cx, fy, cy, row, col - 1)
-                xr, yr, zr, right = _point(plane, fx, skew, cx, fy, cy, row, col + 1)
-                xu, yu, zu, up = _point(plane, fx, skew, cx, fy, cy, row - 1, col)
-                xd, yd, zd, down = _point(plane, fx, skew, cx, fy, cy, row + 1, col)
-                left, right, up, down = centre * left, centre * right, centre * up, centre * down
-                ux, uy, uz = _derivative(x, xl, xr, left, right), _derivative(y, yl, yr, left, right), _derivative(z, zl, zr, left, right)
-                vx, vy, vz = _derivative(x, xu, xd, up, down), _derivative(y, yu, yd, up, down), _derivative(z, zu, zd, up, down)
+                centre = c[3, j]
+                left, right, up, down = centre * l[3, j], centre * r[3, j], centre * u[3, j], centre * d[3, j]
+                across, along = max(left + right, one), max(up + down, one)
+                ux = ((c[0, j] - l[0, j]) * left + (r[0, j] - c[0, j]) * right) / across
+                uy = ((c[1, j] - l[1, j]) * left + (r[1, j] - c[1, j]) * right) / across
+                uz = ((c[2, j] - l[2, j]) * left + (r[2, j] - c[2, j]) * right) / across
+                vx = ((c[0, j] - u[0, j]) * up + (d[0, j] - c[0, j]) * down) / along
+                vy = ((c[1, j] - u[1, j]) * up + (d[1, j] - c[1, j]) * down) / along
+                vz = ((c[2, j] - u[2, j]) * up + (d[2, j] - c[2, j]) * down) / along
                 n0 = uy * vz - uz * vy
                 n1 = uz * vx - ux * vz
                 n2 = ux * vy - uy * vx
-                if n0 * x + n1 * y + n2 * z > 0:  # orient toward the camera
-                    n0, n1, n2 = -n0, -n1, -n2
+                # du x dv points away from the camera on a fronto-parallel wall: orient by sign
+                sign = -one if n0 * c[0, j] + n1 * c[1, j] + n2 * c[2, j] > 0 else one
                 squared = n0 * n0 + n1 * n1 + n2 * n2
-                ok = left + right > 0 and up + down > 0 and squared > 0 and squared < np.inf
-                norm = math.sqrt(squared) if ok else one
-                normals[b, 0, i, j] = n0 / norm if ok else zero
-                normals[b, 1, i, j] = n1 / norm if ok else zero
-                normals[b, 2, i, j] = n2 / norm if ok else zero
-                valid[b, i, j] = ok
+                ok = (left + right > 0) & (up + down > 0) & (squared > 0) & (squared < np.inf)
+                norm = math.sqrt(squared if ok else one)
+                out_x[j] = sign * n0 / norm if ok else zero
+                out_y[j] = sign * n1 / norm if ok else zero
+                out_z[j] = sign * n2 / norm if ok else zero
+                out_valid[j] = ok
 
 
 def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
