@@ -524,7 +524,7 @@ def ground_plane(
     step = _fit_step(hh, ww, max_pixels)
 
     if mask is None:
-        allowed = torch.ones((b, 1, hh, ww), dtype=torch.bool, device=device)
+        allowed = torch.ones((), dtype=torch.bool, device=device)
     else:
         if not isinstance(mask, torch.Tensor):
             raise TypeError(f"mask: expected a torch.Tensor, got {type(mask).__name__}")
@@ -534,7 +534,7 @@ def ground_plane(
             raise ValueError(f"mask: expected shape {(b, 1, hh, ww)} like depth, got {tuple(mask.shape)}")
         allowed = mask.to(device)
 
-    allowed = _subsample(allowed, step)
+    allowed = _subsample(allowed, step) if allowed.ndim else allowed
     if normals is None:
         normals_c, has_normal = _sampled_normals(depth_c, k.to(out_dtype), step)
     else:

@@ -554,7 +554,7 @@ class BrightnessPeak(RandomTransform):
                     "the up-to-scale depth metric from camera_height; pass camera_height=None if the depth is "
                     "in metres, or on_scale_failure='skip'"
                 )
-        metric = depth * scale.reshape(-1, 1, 1, 1)
+        metric = depth if height is None else depth * scale.reshape(-1, 1, 1, 1)  # metric depth: as it is
         h, w = depth.shape[-2:]
         # light centres are in continuous pixel coordinates (pixel i spans [i, i + 1)); the
         # geometry puts pixel centres at integers
