@@ -95,6 +95,31 @@ def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
 
 
 @jit
+def _select(values, n, k):
+    """The ``k``-th smallest of ``values[:n]`` (0-based), reordering them (Hoare's quickselect)."""
+    low, high = 0, n - 1
+    while low < high:
+        pivot = values[(low + high) // 2]
+        i, j = low, high
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while values[j] > pivot:
+                j -= 1
+            if i <= j:
+                values[i], values[j] = values[j], values[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            high = j
+        elif k >= i:
+            low = i
+        else:
+            return values[k]
+    return values[k]
+
+
+@jit
 def masked_median_(values, mask, out):
     """``out[b]`` = the lower median of the non-NaN ``values[b]`` where ``mask[b]`` (the element
     ``(n - 1) // 2`` of their sorted list), NaN where there are none; ``values`` (B, M) float."""
@@ -105,7 +130,7 @@ def masked_median_(values, mask, out):
             if mask[b, i] and not np.isnan(values[b, i]):
                 chosen[n] = values[b, i]
                 n += 1
-        out[b] = np.nan if n == 0 else np.partition(chosen[:n], (n - 1) // 2)[(n - 1) // 2]
+        out[b] = np.nan if n == 0 else _select(chosen, n, (n - 1) // 2)
 
 
 def masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | None:

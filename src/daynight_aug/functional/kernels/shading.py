@@ -46,7 +46,9 @@ def albedo_(image, gamma, albedo, plane, sums, row, scratch, starts, ends):
     for c in range(channels):
         for y in range(h):
             y0, y1 = (y * height) // h, ((y + 1) * height + h - 1) // h
-            sums[:] = image[c, y0]
+            first = image[c, y0]
+            for x in range(width):
+                sums[x] = first[x]
             for yy in range(y0 + 1, y1):
                 line = image[c, yy]
                 for x in range(width):
@@ -185,6 +187,23 @@ def shade_(points, normals, valid, albedo, position, rgb, intensity, shininess, 
 
 
 @jit(error_model="numpy")
+def _interpolate_rows(shaded, source, x0, x1, wx, target):
+    """``target`` (3, W) = row ``source`` of ``shaded`` (3, h, w) interpolated along x."""
+    one = np.float32(1.0)
+    for c in range(target.shape[0]):
+        line, out = shaded[c, source], target[c]
+        for x in range(target.shape[1]):
+            out[x] = (one - wx[x]) * line[x0[x]] + wx[x] * line[x1[x]]
+
+
+@jit(error_model="numpy")
+def _copy_rows(source, target):
+    for c in range(target.shape[0]):
+        for x in range(target.shape[1]):
+            target[c, x] = source[c, x]
+
+
+@jit(error_model="numpy")
 def upsample_masked_(shaded, depth, out, columns):
     """``out`` (3, H, W) = ``shaded`` (3, h, w) upsampled bilinearly (``align_corners=False``),
     0 where ``depth`` (H, W) is invalid; ``columns`` (2, 3, W) scratch: the two source rows
@@ -201,22 +220,21 @@ def upsample_masked_(shaded, depth, out, columns):
         x0[x] = min(int(sx), w - 1)
         x1[x] = min(x0[x] + 1, w - 1)
         wx[x] = sx - np.float32(x0[x])
-    held = np.array([-1, -1])  # the source row in each slot of ``columns``
+    held_top, held_bottom = -1, -1  # the source rows in columns[0] and columns[1]
     for y in range(height):
         sy = max((np.float32(y) + half) * scale_y - half, zero)
         y0 = min(int(sy), h - 1)
         y1 = min(y0 + 1, h - 1)
         wy = sy - np.float32(y0)
-        for slot, source in ((0, y0), (1, y1)):
-            if held[slot] != source:
-                if held[1 - slot] == source:
-                    columns[slot] = columns[1 - slot]
-                else:
-                    for c in range(channels):
-                        line, target = shaded[c, source], columns[slot, c]
-                        for x in range(width):
-                            target[x] = (one - wx[x]) * line[x0[x]] + wx[x] * line[x1[x]]
-                held[slot] = source
+        if held_top != y0:
+            if held_bottom == y0:  # moving down one source row: reuse it
+                _copy_rows(columns[1], columns[0])
+            else:
+                _interpolate_rows(shaded, y0, x0, x1, wx, columns[0])
+            held_top = y0
+        if held_bottom != y1:
+            _interpolate_rows(shaded, y1, x0, x1, wx, columns[1])
+            held_bottom = y1
         mask = depth[y]
         for c in range(channels):
             top, bottom, target = columns[0, c], columns[1, c], out[c, y]
