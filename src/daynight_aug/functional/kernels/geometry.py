@@ -82,15 +82,20 @@ def stencil_normals_(depth, k, step, normals, valid):
                 out_valid[j] = ok
 
 
+def pinhole_entries(intrinsics: torch.Tensor) -> np.ndarray:
+    """``(B, 5)`` float32 ``(fx, skew, cx, fy, cy)`` of upper-triangular ``(B, 3, 3)`` matrices."""
+    k = intrinsics.float()
+    return torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).contiguous().numpy()
+
+
 def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     """:func:`stencil_normals_` on CPU float32 ``depth`` (B, 1, H, W) and ``k`` (B, 3, 3):
     ``(normals (B, 3, R, C), valid (B, 1, R, C))``, or None if the kernel failed."""
     b, _, h, w = depth.shape
     rows, cols = -(-(h - (step - 1) // 2) // step), -(-(w - (step - 1) // 2) // step)
-    entries = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).float().contiguous()
     normals = torch.empty(b, 3, rows, cols)
     valid = torch.empty(b, 1, rows, cols, dtype=torch.bool)
-    done = run(stencil_normals_, depth[:, 0].contiguous().numpy(), entries.numpy(), step, normals.numpy(), valid[:, 0].numpy())
+    done = run(stencil_normals_, depth[:, 0].contiguous().numpy(), pinhole_entries(k), step, normals.numpy(), valid[:, 0].numpy())
     return (normals, valid) if done else None
 
 

@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from . import jit, run
+from .geometry import pinhole_entries
 from .noise import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
@@ -198,6 +199,7 @@ def _interpolate_rows(shaded, source, x0, x1, wx, target):
 
 @jit(error_model="numpy")
 def _copy_rows(source, target):
+    """``target[:] = source`` for (3, W) rows (a loop: numba compiles it faster than a slice)."""
     for c in range(target.shape[0]):
         for x in range(target.shape[1]):
             target[c, x] = source[c, x]
@@ -288,8 +290,6 @@ def fused_reflections(
     white level x m^2 (0: no light). Returns (B, 3, H, W) linear radiance.
     """
     height, width = image.shape[-2:]
-    k = intrinsics.float()
-    k = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).contiguous()
     out = torch.empty_like(image)
 
     def array(t):
@@ -297,7 +297,7 @@ def fused_reflections(
 
     done = run(
         reflections_kernel, array(image), array(metric_depth[:, 0]), nearest_index(height, size[0]).numpy(),
-        nearest_index(width, size[1]).numpy(), k.numpy(), array(gamma), array(light_position), array(light_rgb),
+        nearest_index(width, size[1]).numpy(), pinhole_entries(intrinsics), array(gamma), array(light_position), array(light_rgb),
         array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance), out.numpy(),
     )
     return out if done else None
