@@ -530,6 +530,16 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
     assert torch.equal(fallback[1], reference[1]) and not kernels.enabled()
 
 
+def test_ground_fit_stays_differentiable():
+    """With autograd through the depth the torch path runs (kernels give no gradient)."""
+    relative, _, k = noisy_ground(2, height=256, width=768)
+    depth = relative.clone().requires_grad_()
+    scale, _, estimate = ground_scale(depth, k)
+    estimate.sum().backward()
+    assert torch.isfinite(depth.grad).all() and depth.grad.abs().sum() > 0
+    assert torch.allclose(estimate.detach(), ground_scale(relative, k)[2], rtol=1e-6)
+
+
 def test_masked_median_kernel_selects_the_element_nanmedian_selects():
     g = torch.Generator().manual_seed(3)
     values = torch.randn(6, 501, generator=g, dtype=F64).round(decimals=1)  # many ties

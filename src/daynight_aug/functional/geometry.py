@@ -372,6 +372,15 @@ def depth_to_normals(
 # --------------------------------------------------------------------------------------------
 
 
+def _use_kernel(t: torch.Tensor, dtypes) -> bool:
+    """Whether a CPU kernel may replace the torch ops on ``t``: on CPU, one of ``dtypes``, no
+    autograd through it (kernels give no gradient), kernels enabled (``functional.kernels``)."""
+    return (
+        t.device.type == "cpu" and t.dtype in dtypes and not (torch.is_grad_enabled() and t.requires_grad)
+        and kernels.enabled()
+    )
+
+
 def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-sample median of ``values[mask]``: ``(B, M)`` -> ``(B,)``, NaN where mask is empty.
 
@@ -379,7 +388,7 @@ def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     so the result of a sample does not depend on the rest of the batch. On CPU a numba
     selection picks the same element (``kernels.geometry.masked_median``).
     """
-    if values.device.type == "cpu" and values.dtype in (torch.float32, torch.float64) and kernels.enabled():
+    if _use_kernel(values, (torch.float32, torch.float64)):
         fused = geometry_kernel.masked_median(values, mask)
         if fused is not None:
             return fused
@@ -435,7 +444,7 @@ def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     numba loop (``kernels.geometry``), the same operations in the same order."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
-    if depth.device.type == "cpu" and depth.dtype == torch.float32 and kernels.enabled():
+    if _use_kernel(depth, (torch.float32,)):
         fused = geometry_kernel.stencil_normals(depth, k, step)
         if fused is not None:
             return fused
