@@ -46,7 +46,8 @@ __all__ = [
 
 _METHODS = ("exact", "paper")
 # Default of ground_plane's max_pixels: fitting every 4th row and column of a 768x256 map
-# (12,288 pixels) takes ~5 ms on one thread instead of ~57 ms, and agrees with the full fit
+# (12,288 pixels) takes 2-3 ms on one thread (CPU kernels on) instead of ~57 ms, and agrees with
+# the full fit
 # (tests/test_geometry.py).
 GROUND_FIT_PIXELS = 2**14
 
@@ -668,7 +669,7 @@ def ground_scale(
         Scale returned on fallback, > 0.
     max_pixels : int or None
         Most pixels fitted (>= 1), default ``GROUND_FIT_PIXELS`` = 16,384: a 768x256 map is fitted
-        on every 4th row and column (12,288 pixels), ~12x faster than all 196,608. On a tilted
+        on every 4th row and column (12,288 pixels), ~20x faster than all 196,608. On a tilted
         plane with 1 % depth noise the two fits agree to 0.002 deg in normal and 0.1 % in
         height, far inside the estimator's own error (tested). ``None`` fits every pixel.
 
