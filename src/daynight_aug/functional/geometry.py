@@ -47,8 +47,7 @@ __all__ = [
 _METHODS = ("exact", "paper")
 # Default of ground_plane's max_pixels: fitting every 4th row and column of a 768x256 map
 # (12,288 pixels) takes 2-3 ms on one thread (CPU kernels on) instead of ~57 ms, and agrees with
-# the full fit
-# (tests/test_geometry.py).
+# the full fit (tests/test_geometry.py).
 GROUND_FIT_PIXELS = 2**14
 
 
