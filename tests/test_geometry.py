@@ -503,14 +503,15 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
 
 
 def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
-    """The stencil normals' CPU kernel and the torch path fit the same plane (real and synthetic
-    depth, a batch); a kernel that fails falls back to the torch path."""
+    """The ground fit's CPU kernels (stencil normals, plane refinement) and the torch path fit the
+    same plane (real and synthetic depth, a batch); a kernel that fails falls back to torch."""
     relative, _, k = noisy_ground(1, height=256, width=768)
     real, k_real = motorcycle()
     cases = [(torch.cat([relative, relative * 3]), k.expand(2, 3, 3)), (real.float() * 0.01, k_real.float())]
     calls = []
-    real_kernel = geometry_kernel.stencil_normals_
-    monkeypatch.setattr(geometry_kernel, "stencil_normals_", lambda *a: calls.append(1) or real_kernel(*a))
+    for name in ("stencil_normals_", "refine_plane_"):
+        real_kernel = getattr(geometry_kernel, name)
+        monkeypatch.setattr(geometry_kernel, name, lambda *a, real=real_kernel, name=name: calls.append(name) or real(*a))
     for depth, kk in cases:
         fused = ground_plane(depth, kk)
         with monkeypatch.context() as m:
@@ -518,7 +519,7 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
             reference = ground_plane(depth, kk)
         assert torch.equal(fused[2], reference[2])
         assert torch.allclose(fused[0], reference[0], atol=1e-9) and torch.allclose(fused[1], reference[1], rtol=1e-9)
-    assert len(calls) == 2
+    assert sorted(calls) == ["refine_plane_"] * 2 + ["stencil_normals_"] * 2
     monkeypatch.setattr(kernels, "_failed", [])
 
     def broken(*args):

@@ -490,6 +490,32 @@ def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
     return n, h
 
 
+def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: float):
+    """Steps 3-4 of :func:`ground_scale`'s estimator from the robust start ``n`` (B, 3), ``h``
+    (B,): three inlier selections and least-squares fits (tolerances ``4t, 2t, t``), then the
+    median height of the final inliers. ``points``, ``normals`` (B, 3, M) float64, ``usable``
+    (B, M) bool. Returns ``(n (B, 3), estimate (B,), inlier count (B,))``; on CPU one kernel
+    (``kernels.geometry.refine_plane``)."""
+    factors = (4.0, 2.0, 1.0)
+    if _use_kernel(points, (torch.float64,)):
+        fused = geometry_kernel.refine_plane(points, normals, usable, n, h, cos_max, [f * tolerance for f in factors], tolerance)
+        if fused is not None:
+            return fused[0], fused[2], fused[3]
+
+    def on_plane(n, h, tolerance):
+        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
+        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
+        facing = (n.unsqueeze(-1) * normals).sum(dim=1) >= cos_max
+        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
+        return usable & facing & close, heights
+
+    for factor in factors:
+        inliers, _ = on_plane(n, h, factor * tolerance)
+        n, h = _fit_plane(points, inliers)
+    inliers, heights = on_plane(n, h, tolerance)
+    return n, _masked_median(heights, inliers), inliers.sum(dim=-1)
+
+
 def ground_plane(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
@@ -560,34 +586,22 @@ def ground_plane(
     base = (valid & allowed).reshape(b, m)
 
     cos_max = math.cos(math.radians(max_angle_deg))
-    has_normal_flat = has_normal.reshape(b, m)
-    candidates = base & has_normal_flat & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
+    usable = base & has_normal.reshape(b, m)
+    candidates = usable & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
     n_candidates = candidates.sum(dim=-1)
 
     n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
     n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
     h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
 
-    def on_plane(n, h, tolerance):
-        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
-        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
-        facing = (n.unsqueeze(-1) * nrm).sum(dim=1) >= cos_max
-        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
-        return base & has_normal_flat & facing & close, heights
-
-    for factor in (4.0, 2.0, 1.0):
-        inliers, _ = on_plane(n, h, factor * inlier_tolerance)
-        n, h = _fit_plane(points, inliers)
-
-    inliers, heights = on_plane(n, h, inlier_tolerance)
-    estimate = _masked_median(heights, inliers)
+    n, estimate, inlier_count = _refine_plane(points, nrm, usable, n, h, cos_max, inlier_tolerance)
 
     upright = -n[:, 1] >= cos_max  # NaN compares False
     represented = step * step  # depth-map pixels per fitted pixel
     ok = (
         (n_candidates * represented >= min_pixels)
-        & (inliers.sum(dim=-1) * represented >= min_pixels)
-        & (inliers.sum(dim=-1) >= 3)
+        & (inlier_count * represented >= min_pixels)
+        & (inlier_count >= 3)
         & upright
         & torch.isfinite(estimate)
         & (estimate > 0)

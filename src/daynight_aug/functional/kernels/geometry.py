@@ -1,4 +1,4 @@
-"""The ground fit's subsampled exact normals in one loop, and its masked medians (numba).
+"""The ground fit's subsampled exact normals, masked medians and plane refinement (numba).
 
 :func:`stencil_normals` is ``geometry._sampled_normals`` for float32 depth: at every ``step``-th
 row and column (from ``(step - 1) // 2``) the exact normal of the full-resolution map, from the
@@ -6,6 +6,9 @@ pixel and its four immediate neighbours (central differences, one-sided next to 
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
 :func:`masked_median` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
 selection over the masked values of each row: the same element, 2-3x faster.
+:func:`refine_plane` is ``geometry._refine_plane`` (inliers, least-squares plane, three times,
+then the median height) in one pass per refinement; float64, agreeing with the torch path to
+rounding (its sums and the 3x3 solve round differently).
 """
 
 from __future__ import annotations
@@ -144,3 +147,97 @@ def masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | No
     out = torch.empty(values.shape[0], dtype=values.dtype)
     done = run(masked_median_, values.contiguous().numpy(), mask.contiguous().numpy(), out.numpy())
     return out if done else None
+
+
+@jit(error_model="numpy")
+def _solve3(a, b):
+    """Solve the 3x3 system ``a x = b`` in place by Gaussian elimination with partial pivoting;
+    returns False (``x`` meaningless) where a pivot is 0 or not finite. ``b`` becomes ``x``."""
+    for col in range(3):
+        pivot = col
+        for row in range(col + 1, 3):
+            if abs(a[row, col]) > abs(a[pivot, col]):
+                pivot = row
+        if not (abs(a[pivot, col]) > 0 and abs(a[pivot, col]) < np.inf):
+            return False
+        for j in range(3):
+            a[col, j], a[pivot, j] = a[pivot, j], a[col, j]
+        b[col], b[pivot] = b[pivot], b[col]
+        for row in range(col + 1, 3):
+            factor = a[row, col] / a[col, col]
+            for j in range(col, 3):
+                a[row, j] -= factor * a[col, j]
+            b[row] -= factor * b[col]
+    for row in range(2, -1, -1):
+        total = b[row]
+        for j in range(row + 1, 3):
+            total -= a[row, j] * b[j]
+        b[row] = total / a[row, row]
+    return True
+
+
+@jit(error_model="numpy")
+def refine_plane_(points, normals, usable, start_n, start_h, cos_max, tolerances, final, out_n, out_h, out_estimate, out_count):
+    """Per sample: for each relative tolerance in ``tolerances``, the inliers (``usable``, normal
+    within the cone ``cos_max`` of ``n``, height ``-n.P`` within ``tol * h`` of ``h``) and the plane
+    ``a . P = 1`` fitted to them by least squares (``n = -a / |a|``, ``h = 1 / |a|``, NaN where
+    degenerate); then the inliers at ``final`` and the lower median of their heights.
+    ``points``, ``normals`` (B, 3, M) float64, ``usable`` (B, M) bool, ``start_n`` (B, 3) and
+    ``start_h`` (B,) the robust start; writes ``out_n`` (B, 3), ``out_h``, ``out_estimate`` (B,)
+    and ``out_count`` (B,) int64 (the final inliers)."""
+    batch, _, m = points.shape
+    gram = np.empty((3, 3))
+    rhs = np.empty(3)
+    heights = np.empty(m)
+    for b in range(batch):
+        n0, n1, n2, h = start_n[b, 0], start_n[b, 1], start_n[b, 2], start_h[b]
+        for t in range(tolerances.size + 1):
+            tolerance = tolerances[t] if t < tolerances.size else final
+            gram[:] = 0.0
+            rhs[:] = 0.0
+            count = 0
+            for i in range(m):
+                px, py, pz = points[b, 0, i], points[b, 1, i], points[b, 2, i]
+                height = -(n0 * px + n1 * py + n2 * pz)
+                facing = n0 * normals[b, 0, i] + n1 * normals[b, 1, i] + n2 * normals[b, 2, i] >= cos_max
+                if usable[b, i] and facing and abs(height - h) <= tolerance * h:
+                    if t == tolerances.size:  # the final inliers: keep their heights
+                        heights[count] = height
+                    else:
+                        gram[0, 0] += px * px
+                        gram[0, 1] += px * py
+                        gram[0, 2] += px * pz
+                        gram[1, 1] += py * py
+                        gram[1, 2] += py * pz
+                        gram[2, 2] += pz * pz
+                        rhs[0] += px
+                        rhs[1] += py
+                        rhs[2] += pz
+                    count += 1
+            if t == tolerances.size:
+                out_count[b] = count
+                out_estimate[b] = np.nan if count == 0 else _select(heights, count, (count - 1) // 2)
+                break
+            gram[1, 0], gram[2, 0], gram[2, 1] = gram[0, 1], gram[0, 2], gram[1, 2]
+            solved = _solve3(gram, rhs)
+            length = math.sqrt(rhs[0] * rhs[0] + rhs[1] * rhs[1] + rhs[2] * rhs[2])
+            if solved and length > 0 and length < np.inf:
+                h = 1.0 / length
+                n0, n1, n2 = -rhs[0] * h, -rhs[1] * h, -rhs[2] * h
+            else:
+                n0 = n1 = n2 = h = np.nan
+        out_n[b, 0], out_n[b, 1], out_n[b, 2], out_h[b] = n0, n1, n2, h
+
+
+def refine_plane(points, normals, usable, start_n, start_h, cos_max: float, tolerances, final: float):
+    """:func:`refine_plane_` on CPU float64 tensors: ``(n (B, 3), h (B,), estimate (B,), count
+    (B,))``, or None if the kernel failed."""
+    b = points.shape[0]
+    out_n, out_h, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
+    out_count = torch.empty(b, dtype=torch.int64)
+    done = run(
+        refine_plane_, points.contiguous().numpy(), normals.contiguous().numpy(), usable.contiguous().numpy(),
+        start_n.contiguous().numpy(), start_h.contiguous().numpy(), float(cos_max), np.asarray(tolerances, np.float64),
+        float(final), out_n.numpy(), out_h.numpy(), out_estimate.numpy(), out_count.numpy(),
+    )
+    return (out_n, out_h, out_estimate, out_count) if done else None
