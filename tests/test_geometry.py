@@ -10,10 +10,13 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional.kernels import geometry as geometry_kernel
 from daynight_aug.functional.geometry import (
     backproject,
     depth_to_normals,
     depth_to_normals_and_mask,
+    ground_plane,
     ground_scale,
     light_depth_limit,
     light_positions,
@@ -461,6 +464,106 @@ def test_ground_scale_with_given_normals_and_too_few_pixels():
     assert fallback.item()
     with pytest.raises(ValueError, match="normals"):
         ground_scale(relative, k, normals=normals[:, :2])
+
+
+def test_subsampled_ground_fit_agrees_with_the_full_resolution_one():
+    """The default fit (every 4th row and column at 768x256) against every pixel."""
+    for seed, pitch, roll, noise in ((0, 5.0, 2.0, 0.0), (1, 5.0, 2.0, 0.01), (2, -3.0, 6.0, 0.01)):
+        relative, _, k = noisy_ground(seed, height=256, width=768, pitch=pitch, roll=roll, noise=noise)
+        n_full, h_full, ok_full = ground_plane(relative, k, max_pixels=None)
+        n_fast, h_fast, ok_fast = ground_plane(relative, k)
+        assert ok_full.item() and ok_fast.item()
+        angle = math.degrees(math.acos(min(1.0, float((n_full * n_fast).sum()))))
+        tolerance = (1e-6, 1e-6) if noise == 0 else (0.01, 2e-3)  # degrees, relative height
+        assert angle < tolerance[0] and abs(h_fast.item() / h_full.item() - 1) < tolerance[1]
+        if noise == 0:  # and both find the true plane (the camera 1.65 * 0.37 above it)
+            assert abs(h_fast.item() / (1.65 * 0.37) - 1) < 1e-6
+
+
+def test_subsampled_fit_uses_the_full_resolution_normals():
+    """At the fitted pixels the normals are the full-resolution ones, bit for bit, invalid
+    disparity and borders included (real data), and the subsample never exceeds max_pixels."""
+    depth, k = motorcycle()
+    depth, k = torch.cat([depth, depth.flip(-1) * 2]).float(), k.float().expand(2, 3, 3)
+    full, full_valid = depth_to_normals_and_mask(depth, k)
+    for step in (2, 3, 4, 7):
+        with pytest.MonkeyPatch.context() as m:  # the torch path: bit for bit
+            m.setenv(kernels.ENV_SWITCH, "0")
+            normals, valid = geometry._sampled_normals(depth, k, step)
+        assert torch.equal(normals, geometry._subsample(full, step)) and torch.equal(valid, geometry._subsample(full_valid, step))
+        fused, fused_valid = geometry._sampled_normals(depth, k, step)  # the CPU kernel: to 1 ulp
+        assert torch.equal(fused_valid, valid) and (fused - normals).abs().max() <= 2.5e-7
+    for h, w, most in ((256, 768, 2**14), (500, 741, 2**14), (7, 5, 6), (3, 3, 1), (64, 64, 4096)):
+        step = geometry._fit_step(h, w, most)
+        kept = geometry._subsample(torch.zeros(1, 1, h, w), step).numel()
+        assert kept <= most and (step == 1 or geometry._subsample(torch.zeros(1, 1, h, w), step - 1).numel() > most)
+    assert geometry._fit_step(256, 768, 2**14) == 4 and geometry._fit_step(256, 768, None) == 1
+    with pytest.raises(ValueError, match="max_pixels"):
+        ground_plane(depth, k, max_pixels=0)
+
+
+def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
+    """The ground fit's CPU kernels (stencil normals, plane refinement) and the torch path fit the
+    same plane (real and synthetic depth, a batch); a kernel that fails falls back to torch."""
+    relative, _, k = noisy_ground(1, height=256, width=768)
+    real, k_real = motorcycle()
+    cases = [(torch.cat([relative, relative * 3]), k.expand(2, 3, 3)), (real.float() * 0.01, k_real.float())]
+    calls = []
+    for name in ("stencil_normals_", "refine_plane_"):
+        real_kernel = getattr(geometry_kernel, name)
+        monkeypatch.setattr(geometry_kernel, name, lambda *a, real=real_kernel, name=name: calls.append(name) or real(*a))
+    for depth, kk in cases:
+        fused = ground_plane(depth, kk)
+        with monkeypatch.context() as m:
+            m.setenv(kernels.ENV_SWITCH, "0")
+            reference = ground_plane(depth, kk)
+        assert torch.equal(fused[2], reference[2])
+        assert torch.allclose(fused[0], reference[0], atol=1e-9) and torch.allclose(fused[1], reference[1], rtol=1e-9)
+    assert sorted(calls) == ["refine_plane_"] * 2 + ["stencil_normals_"] * 2
+    monkeypatch.setattr(kernels, "_failed", [])
+
+    def broken(*args):
+        raise RuntimeError("no LLVM here")
+
+    monkeypatch.setattr(geometry_kernel, "stencil_normals_", broken)
+    with pytest.warns(RuntimeWarning, match="CPU kernel broken failed"):
+        fallback = ground_plane(*cases[1])
+    assert torch.equal(fallback[1], reference[1]) and not kernels.enabled()
+
+
+def test_ground_fit_stays_differentiable():
+    """With autograd through the depth the torch path runs (kernels give no gradient)."""
+    relative, _, k = noisy_ground(2, height=256, width=768)
+    depth = relative.clone().requires_grad_()
+    scale, _, estimate = ground_scale(depth, k)
+    estimate.sum().backward()
+    assert torch.isfinite(depth.grad).all() and depth.grad.abs().sum() > 0
+    assert torch.allclose(estimate.detach(), ground_scale(relative, k)[2], rtol=1e-6)
+
+
+def test_masked_median_kernel_selects_the_element_nanmedian_selects():
+    g = torch.Generator().manual_seed(3)
+    values = torch.randn(6, 501, generator=g, dtype=F64).round(decimals=1)  # many ties
+    values[1, ::3] = math.nan  # NaN inside the mask is ignored, as by nanmedian
+    mask = torch.rand(6, 501, generator=g) < 0.5
+    mask[2] = False  # empty: NaN
+    mask[3] = False
+    mask[3, :4] = True  # even count: the lower middle element
+    for dtype in (F64, torch.float32):
+        v = values.to(dtype)
+        expected = torch.nanmedian(torch.where(mask, v, torch.full_like(v, math.nan)), dim=-1).values
+        got = geometry_kernel.masked_median(v, mask)
+        assert got.dtype == dtype and torch.equal(got.nan_to_num(-9.0), expected.nan_to_num(-9.0))
+        assert torch.equal(geometry._masked_median(v, mask).nan_to_num(-9.0), expected.nan_to_num(-9.0))
+
+
+def test_min_pixels_counts_depth_map_pixels_when_subsampled():
+    """Each fitted pixel stands for step**2 map pixels: the same ground is found or not either way."""
+    relative, _, k = noisy_ground(0, height=256, width=768, noise=0.0)
+    ground_pixels = int(torch.isfinite(relative).sum())  # everything below the horizon is road
+    for most in (None, 2**14):
+        assert ground_plane(relative, k, min_pixels=ground_pixels // 2, max_pixels=most)[2].item()
+        assert not ground_plane(relative, k, min_pixels=2 * ground_pixels, max_pixels=most)[2].item()
 
 
 # ----------------------------------------------------------------------------------------------

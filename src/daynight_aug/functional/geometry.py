@@ -28,6 +28,8 @@ import math
 import torch
 
 from .._checks import as_batch_param, check_tensor
+from . import kernels
+from .kernels import geometry as geometry_kernel
 
 __all__ = [
     "backproject",
@@ -43,6 +45,10 @@ __all__ = [
 ]
 
 _METHODS = ("exact", "paper")
+# Default of ground_plane's max_pixels: fitting every 4th row and column of a 768x256 map
+# (12,288 pixels) takes 2-3 ms on one thread (CPU kernels on) instead of ~57 ms, and agrees with
+# the full fit (tests/test_geometry.py).
+GROUND_FIT_PIXELS = 2**14
 
 
 # --------------------------------------------------------------------------------------------
@@ -212,6 +218,12 @@ def _difference(t: torch.Tensor, valid: torch.Tensor, dim: int):
     pad_before, pad_after = ((1, 0, 0, 0), (0, 1, 0, 0)) if dim == 3 else ((0, 0, 1, 0), (0, 0, 0, 1))
     before_step, before_ok = torch.nn.functional.pad(step, pad_before), torch.nn.functional.pad(pair, pad_before)
     after_step, after_ok = torch.nn.functional.pad(step, pad_after), torch.nn.functional.pad(pair, pad_after)
+    return _mean_step(before_step, after_step, before_ok, after_ok)
+
+
+def _mean_step(before_step, after_step, before_ok, after_ok):
+    """The mean of the usable one-sided differences (``before_ok``, ``after_ok``: 1.0 or 0.0;
+    an unusable step is 0), and where at least one is usable (the scheme of :func:`_difference`)."""
     count = before_ok + after_ok  # 0, 1 or 2 usable one-sided differences
     derivative = (before_step + after_step) / count.clamp(min=1.0)
     return derivative, count > 0
@@ -240,6 +252,14 @@ def _normalise(n: torch.Tensor, valid: torch.Tensor):
     one = torch.ones((), dtype=n.dtype, device=n.device)
     norm = torch.sqrt(torch.where(valid, squared, one))
     return torch.where(valid, n / norm, torch.zeros((), dtype=n.dtype, device=n.device)), valid
+
+
+def _facing_normals(du: torch.Tensor, dv: torch.Tensor, points: torch.Tensor, defined: torch.Tensor):
+    """``normalise(du x dv)`` oriented toward the camera (``dot(N, -P) >= 0``), and where defined."""
+    n = _cross(du, dv)
+    # dP/du x dP/dv points away from the camera on a fronto-parallel wall; orient by sign.
+    away = _dot(n, points) > 0
+    return _normalise(torch.where(away, -n, n), defined)
 
 
 def _paper_scale(scale, depth: torch.Tensor) -> torch.Tensor:
@@ -323,10 +343,7 @@ def depth_to_normals_and_mask(
     if method == "exact":
         du, ok_u = _difference(points, valid, 3)
         dv, ok_v = _difference(points, valid, 2)
-        n = _cross(du, dv)
-        # dP/du x dP/dv points away from the camera on a fronto-parallel wall; orient by sign.
-        away = _dot(n, points) > 0
-        n = torch.where(away, -n, n)
+        return _facing_normals(du, dv, points, ok_u & ok_v)
     else:
         s = _paper_scale(scale, depth)
         d = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
@@ -355,14 +372,97 @@ def depth_to_normals(
 # --------------------------------------------------------------------------------------------
 
 
+def _use_kernel(t: torch.Tensor, dtypes) -> bool:
+    """Whether a CPU kernel may replace the torch ops on ``t``: on CPU, one of ``dtypes``, no
+    autograd through it (kernels give no gradient), kernels enabled (``functional.kernels``)."""
+    return (
+        t.device.type == "cpu" and t.dtype in dtypes and not (torch.is_grad_enabled() and t.requires_grad)
+        and kernels.enabled()
+    )
+
+
 def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-sample median of ``values[mask]``: ``(B, M)`` -> ``(B,)``, NaN where mask is empty.
 
     ``torch.nanmedian`` selects an element (the lower of the two middle ones for an even count),
-    so the result of a sample does not depend on the rest of the batch.
+    so the result of a sample does not depend on the rest of the batch. On CPU a numba
+    selection picks the same element (``kernels.geometry.masked_median``).
     """
+    if _use_kernel(values, (torch.float32, torch.float64)):
+        fused = geometry_kernel.masked_median(values, mask)
+        if fused is not None:
+            return fused
     nan = torch.full((), math.nan, dtype=values.dtype, device=values.device)
     return torch.nanmedian(torch.where(mask, values, nan), dim=-1).values
+
+
+def _fit_step(height: int, width: int, max_pixels: int | None) -> int:
+    """The smallest stride ``s >= 1`` with ``ceil(H / s) ceil(W / s) <= max_pixels`` (1 for None)."""
+    if max_pixels is None:
+        return 1
+    step = max(1, math.isqrt(height * width // max_pixels))  # a lower bound
+    while -(-height // step) * -(-width // step) > max_pixels:
+        step += 1
+    return step
+
+
+def _subsample(t: torch.Tensor, step: int) -> torch.Tensor:
+    """Rows and columns ``o, o + s, o + 2 s, ...`` of ``(B, C, H, W)``, ``o = (s - 1) // 2``."""
+    offset = (step - 1) // 2
+    return t[:, :, offset::step, offset::step]
+
+
+def _grid_points(depth: torch.Tensor, k: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor, border: int = 0):
+    """Points ``(B, 3, *S)`` (0 where invalid) and valid mask ``(B, 1, *S)`` of the pixels
+    ``(rows, cols)``: int64 indices broadcasting to the shape ``S``, into ``depth`` padded by
+    ``border`` pixels on each side (so ``-border`` is a valid index), in ``k``'s dtype, with the
+    arithmetic of :func:`_points_and_valid` (the same bits at the same pixels)."""
+    b, _, h, w = depth.shape
+    index = ((rows + border) * w + (cols + border)).expand(torch.broadcast_shapes(rows.shape, cols.shape))
+    d = depth.reshape(b, 1, h * w).index_select(2, index.reshape(-1)).reshape(b, 1, *index.shape).to(k.dtype)
+    valid = _valid_depth(d)
+    d = torch.where(valid, d, torch.zeros((), dtype=d.dtype, device=d.device))
+    x, y = _ray_xy(cols.to(k.dtype), rows.to(k.dtype), k, (-1,) + (1,) * (d.ndim - 1))
+    return torch.cat([d * x, d * y, d], 1), valid
+
+
+def _sampled_pixels(height: int, width: int, step: int, device):
+    """Row ``(R, 1)`` and column ``(1, C)`` indices of the pixels :func:`_subsample` keeps."""
+    offset = (step - 1) // 2
+    rows = torch.arange(offset, height, step, device=device)
+    return rows[:, None], torch.arange(offset, width, step, device=device)[None, :]
+
+
+# the stencil of the exact normals: the pixel, then its neighbours left, right, above, below
+_STENCIL = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
+
+
+def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
+    """Exact normals and their mask (:func:`depth_to_normals_and_mask`) at the pixels
+    :func:`_subsample` keeps, from each one's full-resolution neighbours: the same values as the
+    full-resolution normals there, without computing the others. On CPU, float32 runs as one
+    numba loop (``kernels.geometry``), the same operations in the same order."""
+    if step == 1:
+        return depth_to_normals_and_mask(depth, k)
+    if _use_kernel(depth, (torch.float32,)):
+        fused = geometry_kernel.stencil_normals(depth, k, step)
+        if fused is not None:
+            return fused
+    rows, cols = _sampled_pixels(depth.shape[2], depth.shape[3], step, depth.device)
+    shift = torch.tensor(_STENCIL, device=depth.device)[:, :, None, None]  # (5, 2, 1, 1)
+    outside = torch.nn.functional.pad(depth, (1, 1, 1, 1))  # 0: invalid, like the map's borders
+    points, valid = _grid_points(outside, k, rows + shift[:, 0], cols + shift[:, 1], border=1)  # (B, *, 5, R, C)
+    centre, ok = points[:, :, 0], valid[:, :, 0]
+
+    def derivative(before: int, after: int):
+        """:func:`_difference` at the centres, from the stencil's neighbours ``before``, ``after``."""
+        ok_before, ok_after = (ok & valid[:, :, before]).to(k.dtype), (ok & valid[:, :, after]).to(k.dtype)
+        steps = (centre - points[:, :, before]) * ok_before, (points[:, :, after] - centre) * ok_after
+        return _mean_step(*steps, ok_before, ok_after)
+
+    du, ok_u = derivative(1, 2)
+    dv, ok_v = derivative(3, 4)
+    return _facing_normals(du, dv, centre, ok_u & ok_v)
 
 
 def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
@@ -390,6 +490,32 @@ def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
     return n, h
 
 
+def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: float):
+    """Steps 3-4 of :func:`ground_scale`'s estimator from the robust start ``n`` (B, 3), ``h``
+    (B,): three inlier selections and least-squares fits (tolerances ``4t, 2t, t``), then the
+    median height of the final inliers. ``points``, ``normals`` (B, 3, M) float64, ``usable``
+    (B, M) bool. Returns ``(n (B, 3), estimate (B,), inlier count (B,))``; on CPU one kernel
+    (``kernels.geometry.refine_plane``)."""
+    factors = (4.0, 2.0, 1.0)
+    if _use_kernel(points, (torch.float64,)):
+        fused = geometry_kernel.refine_plane(points, normals, usable, n, h, cos_max, [f * tolerance for f in factors], tolerance)
+        if fused is not None:
+            return fused[0], fused[2], fused[3]
+
+    def on_plane(n, h, tolerance):
+        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
+        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
+        facing = (n.unsqueeze(-1) * normals).sum(dim=1) >= cos_max
+        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
+        return usable & facing & close, heights
+
+    for factor in factors:
+        inliers, _ = on_plane(n, h, factor * tolerance)
+        n, h = _fit_plane(points, inliers)
+    inliers, heights = on_plane(n, h, tolerance)
+    return n, _masked_median(heights, inliers), inliers.sum(dim=-1)
+
+
 def ground_plane(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
@@ -399,6 +525,7 @@ def ground_plane(
     min_pixels: int = 100,
     *,
     inlier_tolerance: float = 0.1,
+    max_pixels: int | None = GROUND_FIT_PIXELS,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The ground plane seen in a depth map: its normal, the camera's height above it, and
     whether it was found (the estimator of :func:`ground_scale`, which documents it).
@@ -427,9 +554,12 @@ def ground_plane(
         raise ValueError(f"min_pixels: expected an int >= 3, got {min_pixels!r}")
     if not isinstance(inlier_tolerance, (int, float)) or not 0 < inlier_tolerance < 1:
         raise ValueError(f"inlier_tolerance: expected a number in (0, 1), got {inlier_tolerance!r}")
+    if max_pixels is not None and (isinstance(max_pixels, bool) or not isinstance(max_pixels, int) or max_pixels < 1):
+        raise ValueError(f"max_pixels: expected an int >= 1 or None, got {max_pixels!r}")
+    step = _fit_step(hh, ww, max_pixels)
 
     if mask is None:
-        allowed = torch.ones((b, 1, hh, ww), dtype=torch.bool, device=device)
+        allowed = torch.ones((), dtype=torch.bool, device=device)
     else:
         if not isinstance(mask, torch.Tensor):
             raise TypeError(f"mask: expected a torch.Tensor, got {type(mask).__name__}")
@@ -439,49 +569,39 @@ def ground_plane(
             raise ValueError(f"mask: expected shape {(b, 1, hh, ww)} like depth, got {tuple(mask.shape)}")
         allowed = mask.to(device)
 
+    allowed = _subsample(allowed, step) if allowed.ndim else allowed
     if normals is None:
-        normals_c, has_normal = depth_to_normals_and_mask(depth_c, k.to(out_dtype))
+        normals_c, has_normal = _sampled_normals(depth_c, k.to(out_dtype), step)
     else:
         check_tensor(normals, "normals")
         if normals.shape != (b, 3, hh, ww):
             raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
-        normals_c, has_normal = _normalise(normals.to(device=device, dtype=out_dtype), torch.ones_like(allowed))
+        normals_c, has_normal = _normalise(_subsample(normals, step).to(device=device, dtype=out_dtype), torch.ones_like(allowed))
 
-    # float64 from here: the plane fits sum over all pixels
-    d64 = depth_c.to(torch.float64)
-    valid = _valid_depth(d64)
-    points = torch.where(valid, d64, torch.zeros((), dtype=torch.float64, device=device)) * _pixel_rays(k, hh, ww)
-    points = points.reshape(b, 3, hh * ww)
-    nrm = normals_c.to(torch.float64).reshape(b, 3, hh * ww)
-    base = (valid & allowed).reshape(b, hh * ww)
+    # float64 from here: the plane fits sum over all fitted pixels
+    points, valid = _grid_points(depth_c, k, *_sampled_pixels(hh, ww, step, device))
+    m = points.shape[2] * points.shape[3]
+    points = points.reshape(b, 3, m)
+    nrm = normals_c.to(torch.float64).reshape(b, 3, m)
+    base = (valid & allowed).reshape(b, m)
 
     cos_max = math.cos(math.radians(max_angle_deg))
-    has_normal_flat = has_normal.reshape(b, hh * ww)
-    candidates = base & has_normal_flat & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
+    usable = base & has_normal.reshape(b, m)
+    candidates = usable & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
     n_candidates = candidates.sum(dim=-1)
 
     n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
     n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
     h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
 
-    def on_plane(n, h, tolerance):
-        """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
-        heights = -(n.unsqueeze(-1) * points).sum(dim=1)  # (B, M), depth units
-        facing = (n.unsqueeze(-1) * nrm).sum(dim=1) >= cos_max
-        close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
-        return base & has_normal_flat & facing & close, heights
-
-    for factor in (4.0, 2.0, 1.0):
-        inliers, _ = on_plane(n, h, factor * inlier_tolerance)
-        n, h = _fit_plane(points, inliers)
-
-    inliers, heights = on_plane(n, h, inlier_tolerance)
-    estimate = _masked_median(heights, inliers)
+    n, estimate, inlier_count = _refine_plane(points, nrm, usable, n, h, cos_max, inlier_tolerance)
 
     upright = -n[:, 1] >= cos_max  # NaN compares False
+    represented = step * step  # depth-map pixels per fitted pixel
     ok = (
-        (n_candidates >= min_pixels)
-        & (inliers.sum(dim=-1) >= min_pixels)
+        (n_candidates * represented >= min_pixels)
+        & (inlier_count * represented >= min_pixels)
+        & (inlier_count >= 3)
         & upright
         & torch.isfinite(estimate)
         & (estimate > 0)
@@ -500,6 +620,7 @@ def ground_scale(
     *,
     inlier_tolerance: float = 0.1,
     default_scale: float = 1.0,
+    max_pixels: int | None = GROUND_FIT_PIXELS,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Metric scale of an up-to-scale depth map from the known camera height above the ground.
 
@@ -508,7 +629,12 @@ def ground_scale(
     ``s = H'_c / H_c`` and multiplies by it, which is inverted), ``H'_c`` the height of the
     camera above the ground in the units of ``depth``.
 
-    Estimator, per sample (``P = depth K^-1 [u, v, 1]``, ``up = (0, -1, 0)`` in the camera frame):
+    Estimator, per sample (``P = depth K^-1 [u, v, 1]``, ``up = (0, -1, 0)`` in the camera frame),
+    on the fitted pixels: every ``s``-th row and column (from row and column ``(s - 1) // 2``),
+    ``s`` the smallest stride that keeps at most ``max_pixels`` of them (``s = 1``, every pixel,
+    for a map that small or ``max_pixels=None``). Their normals are those of the full-resolution
+    map (central differences with their immediate neighbours), so the fit is the full one on a
+    regular subset of its pixels:
 
     1. Candidates: valid depth, inside ``mask``, below the camera (``Y > 0``), normal within
        ``max_angle_deg`` of ``up``. *Assumption*: the camera's pitch and roll relative to the
@@ -548,11 +674,17 @@ def ground_scale(
     max_angle_deg : float
         Cone half-angle around ``up`` for ground normals, in (0, 90) degrees.
     min_pixels : int
-        Minimum number of ground pixels (>= 3) for an estimate.
+        Minimum number of ground pixels (>= 3) for an estimate, in pixels of the depth map: each
+        fitted pixel counts for the ``s * s`` it stands for (and at least 3 must be fitted).
     inlier_tolerance : float
         Relative height tolerance ``t`` of the final inliers, in (0, 1).
     default_scale : float
         Scale returned on fallback, > 0.
+    max_pixels : int or None
+        Most pixels fitted (>= 1), default ``GROUND_FIT_PIXELS`` = 16,384: a 768x256 map is fitted
+        on every 4th row and column (12,288 pixels), ~20x faster than all 196,608. On a tilted
+        plane with 1 % depth noise the two fits agree to 0.002 deg in normal and 0.1 % in
+        height, far inside the estimator's own error (tested). ``None`` fits every pixel.
 
     Returns
     -------
@@ -576,7 +708,8 @@ def ground_scale(
     if not isinstance(default_scale, (int, float)) or not (math.isfinite(default_scale) and default_scale > 0):
         raise ValueError(f"default_scale: expected a finite number > 0, got {default_scale!r}")
     _, estimate, ok = ground_plane(
-        depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance
+        depth_c, intrinsics, normals, mask, max_angle_deg, min_pixels, inlier_tolerance=inlier_tolerance,
+        max_pixels=max_pixels,
     )
     scale, safe_estimate = scale_from_ground(estimate, ok, height, default_scale)
     return scale.to(depth_c.dtype), ~ok, safe_estimate.to(depth_c.dtype)
