@@ -440,8 +440,9 @@ _STENCIL = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
 def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     """Exact normals and their mask (:func:`depth_to_normals_and_mask`) at the pixels
     :func:`_subsample` keeps, from each one's full-resolution neighbours: the same values as the
-    full-resolution normals there, without computing the others. On CPU, float32 runs as one
-    numba loop (``kernels.geometry``), the same operations in the same order."""
+    full-resolution normals there, without computing the others (bit for bit on the torch path).
+    On CPU, float32 runs as one numba loop (``kernels.geometry``) of the same operations, within
+    1 ulp of them (tested)."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
     if _use_kernel(depth, (torch.float32,)):
