@@ -155,7 +155,10 @@ def test_fallback_without_numba_and_after_a_failing_kernel(monkeypatch):
     monkeypatch.setattr(shading_kernel, "reflections_kernel", broken)
     with pytest.warns(RuntimeWarning, match="CPU kernel broken failed .*no LLVM here.*torch path"):
         out = bp.apply(image, params, **aux)
-    assert torch.equal(out, reference) and not kernels.enabled()
+    # the light sources of this call were prepared by the (working) flare kernels before the
+    # shading kernel failed: equal to the torch path within the kernels' tolerance
+    assert_close(out, reference)
+    assert not kernels.enabled()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert torch.equal(bp.apply(image, params, **aux), reference)

@@ -38,15 +38,17 @@ BLUR_TAP_FLOOR = 1e-30
 
 
 def cpu_kernels(*tensors):
-    """:mod:`.kernels.flare` if every tensor is float32 on the CPU and the kernels are enabled
-    (:func:`.kernels.enabled`), else None: then the torch ops run (CUDA, other dtypes,
-    ``DAYNIGHT_AUG_KERNELS=0``, a failed kernel), the reference of the CPU path's tests.
+    """:mod:`.kernels.flare` if every tensor is float32 on the CPU without autograd history and
+    the kernels are enabled (:func:`.kernels.enabled`), else None: then the torch ops run (CUDA,
+    other dtypes, gradients, ``DAYNIGHT_AUG_KERNELS=0``, a failed kernel), the reference of the
+    CPU path's tests.
 
     The CPU path: fused numba kernels for Eq. 4, the exposure meter and the light-source
     preparation, ``cv2.warpAffine`` within each light's box for the placement, and a separable
     blur without denormal taps.
     """
-    if kernels.enabled() and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors):
+    usable = (t.device.type == "cpu" and t.dtype == torch.float32 and not t.requires_grad for t in tensors)
+    if kernels.enabled() and all(usable):
         from .kernels import flare as kernel  # imported here: it imports this module
 
         return kernel
