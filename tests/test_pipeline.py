@@ -122,6 +122,14 @@ def test_replay_and_json_round_trip_of_the_record():
     assert torch.equal(d.apply(image, q, depth=depth, intrinsics=k, camera_height=None), out)
 
 
+def test_record_to_a_device_is_the_record_itself_when_it_is_there_already():
+    p = pipeline().sample_params(3, torch.Generator().manual_seed(4))
+    assert p.to("cpu") is p and p.to(torch.device("cpu")) is p
+    moved = p.to("meta")  # a device without data: every field, nested ones included, moves
+    assert moved is not p and all(t.device.type == "meta" for t in moved._tensors())
+    assert moved.bpg.cct.shape == p.bpg.cct.shape and moved.ing.noise_seed.dtype == p.ing.noise_seed.dtype
+
+
 def test_config_round_trip_rebuilds_the_same_pipeline(tmp_path, monkeypatch):
     from daynight_aug.flares import ProceduralBank
 

@@ -133,8 +133,20 @@ class Params:
         return self.map(lambda t: t[index])
 
     def to(self, device) -> Params:
-        """The same record with every tensor on ``device``."""
+        """The same record with every tensor on ``device`` (the record itself if they all are)."""
+        device = torch.device(device)
+        if all(t.device == device for t in self._tensors()):
+            return self
         return self.map(lambda t: t.to(device))
+
+    def _tensors(self):
+        """Every tensor of the record (recursively)."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Params):
+                yield from value._tensors()
+            elif isinstance(value, torch.Tensor):
+                yield value
 
     @classmethod
     def cat(cls, records) -> Params:
