@@ -67,6 +67,24 @@ def test_albumentations_dtype_shape_and_seeding(A, adapters, dtype):
     assert not np.array_equal(out, image)
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32, np.float64])
+@pytest.mark.parametrize("batched", [False, True])
+def test_albumentations_layout_conversions_equal_the_plain_formulas(adapters, dtype, batched):
+    images = np.stack([day_image(dtype, seed) for seed in range(2)])
+    images = images[:, :, ::-1]  # a negative-stride view: not contiguous
+    img = images if batched else images[0]
+    tensor = adapters._image_to_tensor(img, "image", batched)
+    plain = torch.from_numpy(np.ascontiguousarray(img).astype(np.float32)).movedim(-1, -3)
+    expected = plain / 255.0 if dtype == np.uint8 else plain
+    assert tensor.is_contiguous() and tensor.dtype == torch.float32 and torch.equal(tensor, expected)
+    back = adapters._tensor_to_image(tensor, dtype)
+    moved = tensor.movedim(-3, -1)
+    expected_back = moved.mul(255.0).round().clamp(0, 255).to(torch.uint8).numpy() if dtype == np.uint8 else moved.numpy().astype(dtype)
+    assert back.dtype == dtype and back.flags["C_CONTIGUOUS"] and np.array_equal(back, expected_back)
+    if dtype == np.uint8:
+        assert np.array_equal(back, img)  # uint8 -> float -> uint8 is lossless
+
+
 def test_albumentations_pipeline_seed_changes_the_nights(A, adapters):
     image = day_image()
 

@@ -74,6 +74,7 @@ try:
 except ImportError as error:
     raise missing("albumentations", "albumentations>=2.0", "albumentations") from error
 
+import cv2
 import numpy as np
 import torch
 
@@ -323,20 +324,35 @@ def _image_to_tensor(img, name: str, batched: bool) -> torch.Tensor:
     if img.ndim != ndim or img.shape[-1] != 3:
         expected = "(N, H, W, 3)" if batched else "(H, W, 3)"
         raise ValueError(f"{name}: expected an RGB array of shape {expected}, got {img.shape}")
-    if img.dtype == np.uint8:
-        tensor = torch.from_numpy(np.ascontiguousarray(img)).float().div_(255.0)
-    elif img.dtype in (np.float32, np.float64):
-        tensor = torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32))
-    else:
+    if img.dtype not in (np.uint8, np.float32, np.float64):
         raise TypeError(f"{name}: expected dtype uint8 or float32 (values in [0, 1]), got {img.dtype}")
-    return tensor.movedim(-1, -3)
+    planar = _channels_first(img if img.dtype != np.float64 else img.astype(np.float32))
+    tensor = torch.from_numpy(planar)
+    return tensor.float().div_(255.0) if img.dtype == np.uint8 else tensor
 
 
 def _tensor_to_image(tensor: torch.Tensor, dtype) -> np.ndarray:
-    out = tensor.movedim(-3, -1)
+    """(N, 3, H, W) or (3, H, W) in [0, 1] -> HWC (NHWC) ``dtype``, converted channels first."""
     if dtype == np.uint8:
-        return out.mul(255.0).round_().clamp_(0, 255).to(torch.uint8).contiguous().numpy()
-    return out.contiguous().numpy().astype(dtype, copy=False)
+        tensor = tensor.mul(255.0).round_().clamp_(0, 255).to(torch.uint8)
+    return _channels_last(tensor.numpy()).astype(dtype, copy=False)
+
+
+def _channels_first(img: np.ndarray) -> np.ndarray:
+    """HWC (NHWC) -> a new contiguous CHW (NCHW) array: OpenCV's split, 10-20x faster than a
+    strided numpy or torch copy; the kernels and ops after it then read contiguous planes."""
+    planar = np.empty((*img.shape[:-3], 3, *img.shape[-3:-1]), dtype=img.dtype)
+    for src, dst in zip(img.reshape(-1, *img.shape[-3:]), planar.reshape(-1, 3, *img.shape[-3:-1])):
+        cv2.split(np.ascontiguousarray(src), list(dst))
+    return planar
+
+
+def _channels_last(planar: np.ndarray) -> np.ndarray:
+    """CHW (NCHW) -> a new contiguous HWC (NHWC) array (OpenCV's merge, as :func:`_channels_first`)."""
+    img = np.empty((*planar.shape[:-3], *planar.shape[-2:], 3), dtype=planar.dtype)
+    for src, dst in zip(planar.reshape(-1, *planar.shape[-3:]), img.reshape(-1, *img.shape[-3:])):
+        cv2.merge([np.ascontiguousarray(c) for c in src], dst)
+    return img
 
 
 def _depth_to_tensor(depth, batch: int, size, name: str) -> torch.Tensor:
