@@ -13,7 +13,7 @@ os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on im
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise  # noqa: E402
 from synthetic import blob_bank  # noqa: E402
-from worker_datasets import AlbumentationsNight, EveryTransform, KeyedNoise, SameImage  # noqa: E402
+from worker_datasets import AlbumentationsNight, EveryTransform, KeyedNight, KeyedNoise, SameImage  # noqa: E402
 
 A = pytest.importorskip("albumentations")
 pytest.importorskip("torchvision")
@@ -70,6 +70,20 @@ def test_noise_kernel_gives_the_same_nights_under_fork_and_spawn():
     or compiled again after a spawn) replays every record exactly in workers."""
     dataset = KeyedNoise(ImagingNoise(row=True, quantize=True))
     in_process = load(dataset)
+    for context in ("fork", "spawn"):
+        in_workers = load(dataset, num_workers=2, multiprocessing_context=context)
+        assert all(torch.equal(a, b) for a, b in zip(in_workers, in_process)), context
+
+
+def test_every_kernel_gives_the_same_nights_under_fork_and_spawn():
+    """DayToNight with reflections from depth (all the CPU kernels) replays every key exactly in
+    fork and spawn workers."""
+    from daynight_aug.functional import kernels
+
+    dataset = KeyedNight(DayToNight(small_bpg(), ImagingNoise(), 1.0, 1.0, seed=3))
+    in_process = load(dataset)
+    assert kernels.enabled()  # no kernel failed over to the torch path
+    assert not any(torch.equal(in_process[0], other) for other in in_process[1:])
     for context in ("fork", "spawn"):
         in_workers = load(dataset, num_workers=2, multiprocessing_context=context)
         assert all(torch.equal(a, b) for a, b in zip(in_workers, in_process)), context

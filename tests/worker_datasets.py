@@ -73,3 +73,24 @@ class KeyedNoise(torch.utils.data.Dataset):
     def __getitem__(self, i):
         day = day_image(32, 48)[None]
         return self.ing.apply(day, self.ing.sample_params(1, torch.Generator().manual_seed(i)))[0]
+
+
+class KeyedNight(torch.utils.data.Dataset):
+    """Item ``i``: ``pipeline`` with reflections re-rendered from a level-road depth map, keyed
+    ``(0, i)`` (on CPU: every fused kernel, the noise, Eq. 4, the light preparation, the ground fit
+    and the reflections)."""
+
+    def __init__(self, pipeline, size=4):
+        from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+
+        self.pipeline, self.size = pipeline, size
+        self.intrinsics = default_intrinsics(32, 48)
+        depth = flat_ground_depth(self.intrinsics, 1.65, 1, (32, 48))
+        self.depth = torch.where(torch.isfinite(depth), depth, torch.full((), 30.0)).clamp(max=30.0)
+
+    def __len__(self):
+        return self.size
+
+    def __getitem__(self, i):
+        day = day_image(32, 48)[None]
+        return self.pipeline(day, key=(0, i), depth=self.depth, intrinsics=self.intrinsics, camera_height=None)[0]
