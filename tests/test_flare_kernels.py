@@ -183,6 +183,19 @@ def test_brightness_peak_cpu_path_equals_the_torch_path(preset, count, monkeypat
         assert_matches(fast, reference)
 
 
+def test_brightness_peak_cpu_path_gives_the_same_image_from_two_threads():
+    import concurrent.futures
+
+    bp = BrightnessPeak(blob_bank(), light_resolution=48, exposure_target_range=(0.01, 0.05))
+    x = torch.rand(2, 3, 40, 90, generator=gen(19))
+    records = [with_lights(bp, 4, seed) for seed in (20, 21, 22, 23)]
+    alone = [bp.apply(x, p) for p in records]
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(lambda p: bp.apply(x, p), records * 2))
+    assert all(torch.equal(a, b) for a, b in zip(alone * 2, together))
+    assert kernels.enabled()
+
+
 def test_a_failing_kernel_warns_once_and_falls_back_to_the_torch_path(monkeypatch):
     bp = BrightnessPeak(blob_bank(), light_resolution=48)
     x = torch.rand(1, 3, 30, 50, generator=gen(20))
