@@ -78,3 +78,18 @@ def exp_(x, out):
         p = p * r + _EXP[6]
         out[i] = p
         out_bits[i] += np.int32(n) << 23
+
+
+@jit
+def power_(x, exponent, floor, scratch, out):
+    """``out = max(x, floor) ** exponent`` as ``exp(exponent log x)`` (``color.safe_pow``) over a
+    float32 row ``x``; ``scratch`` and ``out`` at least as long as ``x`` (``out`` may be ``x``,
+    ``scratch`` must be a third buffer)."""
+    n = x.size
+    work, dst = scratch[:n], out[:n]
+    for i in range(n):
+        work[i] = max(x[i], floor)
+    log_(work, dst)
+    for i in range(n):
+        work[i] = dst[i] * exponent
+    exp_(work, dst)

@@ -19,7 +19,7 @@ import torch
 from ..color import POW_FLOOR
 from ..flare import BANK_GAMMA, LUMA, channels_last
 from . import jit, run
-from .fastmath import exp_, log_
+from .fastmath import exp_, log_, power_
 
 _FLOOR = np.float32(POW_FLOOR)
 _ENCODE_FLOOR = np.float32(1e-12)  # flare.encode_light_source's floor
@@ -55,20 +55,6 @@ def _channel_rows_(pixels, out):
         r[x] = flat[3 * x]
         g[x] = flat[3 * x + 1]
         b[x] = flat[3 * x + 2]
-
-
-@jit
-def _power_(x, exponent, scratch, out):
-    """``out = max(x, 1e-8) ** exponent`` as ``exp(exponent log x)`` (``color.safe_pow``) over
-    float32 rows, ``scratch`` and ``out`` at least as long as ``x`` (``out`` may be ``x``)."""
-    n = x.size
-    work, dst = scratch[:n], out[:n]
-    for i in range(n):
-        work[i] = max(x[i], _FLOOR)
-    log_(work, dst)
-    for i in range(n):
-        work[i] = dst[i] * exponent
-    exp_(work, dst)
 
 
 @jit
@@ -172,7 +158,7 @@ def meter_(image, light, darken, gamma, sums):
                 row, lit = image[b, c, y], lit_rows[c]
                 for x in range(width):
                     base[x] = row[x] * d
-                _power_(base, g, scratch, base)
+                power_(base, g, _FLOOR, scratch, base)
                 part = _ZERO
                 for x in range(width):
                     part += min(base[x] + lit[x], _ONE)
@@ -218,13 +204,8 @@ def encode_(light, out, exponent):
     values = np.empty(chunk, np.float32)
     for start in range(0, light.size, chunk):
         n = min(chunk, light.size - start)
-        x, dst, w, v = light[start : start + n], out[start : start + n], work[:n], values[:n]
-        for i in range(n):
-            w[i] = max(x[i], _ENCODE_FLOOR)
-        log_(w, v)
-        for i in range(n):
-            w[i] = v[i] * exponent
-        exp_(w, v)
+        x, dst, v = light[start : start + n], out[start : start + n], values[:n]
+        power_(x, exponent, _ENCODE_FLOOR, work, v)
         for i in range(n):
             dst[i] = v[i] if x[i] > _ZERO else _ZERO
 

@@ -24,7 +24,7 @@ from ..noise import (
     READ_GAUSSIAN, READ_NONE, READ_TUKEY, STREAM_READ, STREAM_ROW, STREAM_SHOT,
 )
 from . import jit, run
-from .fastmath import exp_, log_
+from .fastmath import exp_, log_, power_
 from .rng import stream_key, uniform
 
 _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
@@ -86,18 +86,6 @@ def tukey_quantile_(u, lam, a, b, out):
     exp_(a, b)
     for i in range(u.size):
         out[i] = (out[i] - b[i]) / lam
-
-
-@jit
-def power_(x, exponent, scratch, out):
-    """``out = max(x, 1e-12) ** exponent`` as ``exp(exponent log x)`` (``color.safe_pow``);
-    ``out`` may be ``x``, ``scratch`` is a third buffer."""
-    for i in range(x.size):
-        scratch[i] = max(x[i], _POW_FLOOR)
-    log_(scratch, out)
-    for i in range(x.size):
-        scratch[i] = out[i] * exponent
-    exp_(scratch, out)
 
 
 # Guide table of the CDF search (:func:`poisson_tables`): u bins per lambda row. 64 int16 per
@@ -265,7 +253,7 @@ def noise_chain(
             for y in range(height):
                 base = (c * height + y) * width
                 if gamma_isp:
-                    power_(data[b, c, y], inv_g_n, scratch, value)
+                    power_(data[b, c, y], inv_g_n, _POW_FLOOR, scratch, value)
                     value *= to_raw
                 else:
                     value[:] = data[b, c, y]
@@ -289,7 +277,7 @@ def noise_chain(
                 if gamma_isp:
                     for x in range(width):
                         value[x] = min(max(value[x] * to_linear, np.float32(0.0)), np.float32(1.0))
-                    power_(value, g_n, scratch, value)
+                    power_(value, g_n, _POW_FLOOR, scratch, value)
                     for x in range(width):
                         value[x] = min(value[x], np.float32(1.0))
                 out[b, c, y] = value
