@@ -26,12 +26,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..color import POW_FLOOR
 from . import jit, run
 from .geometry import pinhole_entries
 from .fastmath import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
-_POWER_FLOOR = np.float32(1e-12)
+_ALBEDO_FLOOR = np.float32(POW_FLOOR)  # the torch path's safe_pow of the image
 _LOBE_FLOOR = np.float32(1e-30)  # the floor of the torch path's safe_pow of the lobe
 
 
@@ -60,7 +61,7 @@ def albedo_(image, gamma, albedo, plane, sums, row, scratch, starts, ends):
                 for xx in range(starts[x] + 1, ends[x]):
                     total += sums[xx]
                 row[x] = total / np.float32((y1 - y0) * (ends[x] - starts[x]))
-            power_(row, gamma, _POWER_FLOOR, scratch, albedo[c, y])
+            power_(row, gamma, _ALBEDO_FLOOR, scratch, albedo[c, y])
     three, zero, one = np.float32(3.0), np.float32(0.0), np.float32(1.0)
     for c in range(channels):
         for y in range(h):
@@ -181,7 +182,7 @@ def shade_(points, normals, valid, albedo, position, rgb, intensity, shininess, 
                 squared = grazing * grazing
                 fresnel[x] = f0 + (one - f0) * (squared * squared * grazing)
                 base[x] = max(nx[x] * hx + ny[x] * hy + nz[x] * hz, _LOBE_FLOOR)
-            power_(base, shininess, _POWER_FLOOR, scratch, lobe)
+            power_(base, shininess, _LOBE_FLOOR, scratch, lobe)
             for c in range(3):
                 out, rho, colour = shaded[c, y], albedo[c, y], rgb[i, c]
                 for x in range(w):
