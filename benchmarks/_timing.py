@@ -28,22 +28,6 @@ def set_threads(n: int) -> None:
         pass
 
 
-def images_per_second(fn, images_per_call: int = 1, min_seconds: float = 1.0, repeats: int = 5) -> float:
-    """Median throughput of ``fn()`` over ``repeats`` rounds of at least ``min_seconds / repeats``."""
-    fn()  # warm-up: caches, tables, allocator
-    rates = []
-    for _ in range(repeats):
-        calls, start = 0, time.perf_counter()
-        while True:
-            fn()
-            calls += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_seconds / repeats:
-                break
-        rates.append(calls * images_per_call / elapsed)
-    return statistics.median(rates)
-
-
 def interleaved(fns: dict, seconds: float = 1.0, rounds: int = 7) -> dict:
     """Median images/s of each ``fns[name]()`` (one image per call), the rows timed in turn.
 

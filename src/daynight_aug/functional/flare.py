@@ -47,8 +47,7 @@ def cpu_kernels(*tensors):
     preparation, ``cv2.warpAffine`` within each light's box for the placement, and a separable
     blur without denormal taps.
     """
-    usable = (t.device.type == "cpu" and t.dtype == torch.float32 and not t.requires_grad for t in tensors)
-    if kernels.enabled() and all(usable):
+    if kernels.accepts(*tensors):
         from .kernels import flare as kernel  # imported here: it imports this module
 
         return kernel

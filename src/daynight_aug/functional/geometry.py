@@ -372,15 +372,6 @@ def depth_to_normals(
 # --------------------------------------------------------------------------------------------
 
 
-def _use_kernel(t: torch.Tensor, dtypes) -> bool:
-    """Whether a CPU kernel may replace the torch ops on ``t``: on CPU, one of ``dtypes``, no
-    autograd through it (kernels give no gradient), kernels enabled (``functional.kernels``)."""
-    return (
-        t.device.type == "cpu" and t.dtype in dtypes and not (torch.is_grad_enabled() and t.requires_grad)
-        and kernels.enabled()
-    )
-
-
 def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-sample median of ``values[mask]``: ``(B, M)`` -> ``(B,)``, NaN where mask is empty.
 
@@ -388,7 +379,7 @@ def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     so the result of a sample does not depend on the rest of the batch. On CPU a numba
     selection picks the same element (``kernels.geometry.masked_median``).
     """
-    if _use_kernel(values, (torch.float32, torch.float64)):
+    if kernels.accepts(values, dtypes=(torch.float32, torch.float64)):
         fused = geometry_kernel.masked_median(values, mask)
         if fused is not None:
             return fused
@@ -445,7 +436,7 @@ def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     1 ulp of them (tested)."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
-    if _use_kernel(depth, (torch.float32,)):
+    if kernels.accepts(depth):
         fused = geometry_kernel.stencil_normals(depth, k, step)
         if fused is not None:
             return fused
@@ -498,7 +489,7 @@ def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: floa
     (B, M) bool. Returns ``(n (B, 3), estimate (B,), inlier count (B,))``; on CPU one kernel
     (``kernels.geometry.refine_plane``)."""
     factors = (4.0, 2.0, 1.0)
-    if _use_kernel(points, (torch.float64,)):
+    if kernels.accepts(points, dtypes=(torch.float64,)):
         fused = geometry_kernel.refine_plane(points, normals, usable, n, h, cos_max, [f * tolerance for f in factors], tolerance)
         if fused is not None:
             return fused[0], fused[2], fused[3]

@@ -534,12 +534,7 @@ class BrightnessPeak(RandomTransform):
     def _fused_shading_applies(self, image, metric_depth) -> bool:
         """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact
         normals, float32 CPU tensors without autograd, kernels enabled."""
-        tensors = (image, metric_depth)
-        return (
-            self.lighting == "physical" and self.normals == "exact" and kernels.enabled()
-            and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
-            and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
-        )
+        return self.lighting == "physical" and self.normals == "exact" and kernels.accepts(image, metric_depth)
 
     def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.

@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 import warnings
 
+import torch
+
 try:  # numba is a dependency, but a broken or missing install must not break the library
     import numba
 except ImportError:  # pragma: no cover - exercised by monkeypatching ``numba`` to None
@@ -29,6 +31,13 @@ _failed: list[str] = []
 def enabled() -> bool:
     """Whether the CPU kernels are used (see the module docstring)."""
     return numba is not None and os.environ.get(ENV_SWITCH, "1") != "0" and not _failed
+
+
+def accepts(*tensors, dtypes=(torch.float32,)) -> bool:
+    """Whether a CPU kernel may replace the torch ops on ``tensors``: the kernels are
+    :func:`enabled`, and every tensor is on the CPU, of one of ``dtypes`` and without autograd
+    history (a kernel gives no gradient: those take the torch path)."""
+    return enabled() and all(t.device.type == "cpu" and t.dtype in dtypes and not t.requires_grad for t in tensors)
 
 
 def run(kernel, *args) -> bool:
