@@ -143,7 +143,7 @@ def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypat
 
 
 def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
-    # means spread over the exact regime (guided CDF search, ambiguous cells finished in float64)
+    # means spread over the exact regime (code table; ambiguous cells searched, then finished in float64)
     # and across the threshold into the Gaussian one; the counts must agree exactly
     gain = torch.tensor([0.5, 2.0])
     lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * 80

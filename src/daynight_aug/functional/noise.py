@@ -49,10 +49,10 @@ _NARROW_SPAN = 4
 
 
 @functools.lru_cache(maxsize=8)
-def _poisson_table_arrays(threshold: float) -> tuple[np.ndarray, np.ndarray, dict]:
+def _poisson_table_arrays(threshold: float, u_bins: int = _TABLE_U_BINS) -> tuple[np.ndarray, np.ndarray, dict]:
     """Tables for exact Poisson inversion below ``threshold`` (numpy, built once per threshold).
 
-    With ``lam_j = j * step``, the bin edges ``u_m = m / M`` (``u_0`` the smallest uniform
+    With ``lam_j = j * step``, the bin edges ``u_m = m / M`` (``M = u_bins``; ``u_0`` the smallest uniform
     ``2**-25``, ``u_M`` the largest, ``1 - 2**-24``: see :func:`daynight_aug._rng.uniform`) and
     ``X(u, lam) = min{k : F(k; lam) > u}``:
 
@@ -73,7 +73,7 @@ def _poisson_table_arrays(threshold: float) -> tuple[np.ndarray, np.ndarray, dic
     lam = np.arange(rows) * _TABLE_LAMBDA_STEP
     k_max = int(threshold + 12 * math.sqrt(threshold) + 40)
     cdf = stats.poisson.cdf(np.arange(k_max)[None, :], lam[:, None])
-    edges = np.arange(_TABLE_U_BINS + 1) / _TABLE_U_BINS
+    edges = np.arange(u_bins + 1) / u_bins
     edges[0], edges[-1] = UNIFORM_FLOOR, 1.0 - 2.0**-UNIFORM_BITS
     inverse = np.stack([np.searchsorted(row, edges, side="right") for row in cdf])
     lower, upper = inverse[:-1, :-1], inverse[1:, 1:]

@@ -3,8 +3,8 @@
 Per element, in float32 unless stated (the order of :meth:`ImagingNoise._apply`'s torch path),
 with ``log`` and ``exp`` from :mod:`.fastmath` (vectorised; within 4e-7 of libm):
 gamma ISP in (``R = s_bit I**(1/g_n) / s_n``, as ``exp(log)``), shot noise (exact Poisson by
-inversion below ``exact_below`` electrons, a guided search of the float64 CDF table, the same
-counts as the torch path's code table; Gaussian above), read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
+inversion below ``exact_below`` electrons, by a smaller code table than the torch path's and a
+short search of the float64 CDF table where it is ambiguous, the same counts; Gaussian above), read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
 gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
 stream ``s`` of sample ``b`` (``i`` the flat index within the sample; rows ``c * H + y``).
 """
@@ -17,7 +17,6 @@ import math
 import numpy as np
 import torch
 
-from ..._rng import UNIFORM_FLOOR
 from .. import noise as fn
 from ..noise import (
     _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM,
@@ -88,24 +87,20 @@ def tukey_quantile_(u, lam, a, b, out):
         out[i] = (out[i] - b[i]) / lam
 
 
-# Guide table of the CDF search (:func:`poisson_tables`): u bins per lambda row. 64 int16 per
-# row (260 KiB at exact_below = 64) start the search within ~1 step; the torch path's code table
-# (4 KiB per row, 8 MiB) is looked up at random and costs more per element on a CPU (measured).
-GUIDE_BINS = 64
-_GUIDE = np.float32(GUIDE_BINS)
+# u bins of the kernel's code table (:func:`poisson_tables`): 256 int16 per lambda row (1 MiB at
+# exact_below = 64) stay in a core's L2 cache, where the torch path's 2048 per row (8 MiB) are read
+# at random from memory; the more ambiguous cells this leaves (5-22 % per row against 1-3 %) cost a
+# short search of the CDF table each (measured: the whole exact regime ~1.6x faster).
+CODE_U_BINS = 256
+_CODE_U_BINS = np.float32(CODE_U_BINS)
 
 
 @functools.lru_cache(maxsize=8)
 def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(guide, cdf)`` for :func:`shot_noise_`: ``cdf`` is ``noise._poisson_tables``' float64 CDF
-    table (``cdf[j, c] = F(c - 7; lam_j)``) and ``guide[j, m]``, int16, the first column ``c``
-    with ``cdf[j, c] > m / GUIDE_BINS``: where the search for ``u`` in bin ``m`` starts."""
-    cdf = fn._poisson_tables(float(exact_below), torch.device("cpu"))[1].numpy()
-    edges = np.arange(GUIDE_BINS) / GUIDE_BINS
-    edges[0] = UNIFORM_FLOOR  # the smallest uniform: bin 0 starts where F first exceeds it
-    guide = np.stack([np.searchsorted(row, edges, side="right") for row in cdf]).astype(np.int16)
-    assert guide.max() + 2 < cdf.shape[1]  # the search's three loads stay in the row
-    return guide, cdf
+    """``(code, cdf)`` for :func:`shot_noise_`: ``noise._poisson_table_arrays``' code table at
+    :data:`CODE_U_BINS` u bins and its float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
+    code, cdf, _ = fn._poisson_table_arrays(float(exact_below), CODE_U_BINS)
+    return code, cdf
 
 
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
@@ -151,58 +146,63 @@ def poisson_finish(lam, u, column, cdf, columns):
 
 
 @jit(error_model="numpy")  # lets the division by k vectorise
-def shot_noise_(value, u, k, exact_below, guide, cdf, columns, work, index):
+def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
-    ``guide`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers. The elements
-    are split by regime first:
+    ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
+    ``work`` (3, width) float32 and ``index`` (2, width) int64 are work buffers.
 
-    * at and above ``exact_below``, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised over
-      the gathered elements;
-    * below it, exact inversion ``X = min{k : F(k; lam) > u}`` by a guided search of the
-      float64 CDF table: with ``lam`` in ``[lam_j, lam_{j+1})``,
-      ``F(k; lam_{j+1}) <= F(k; lam) <= F(k; lam_j)``, so ``X`` lies between
-      ``k_j = min{k : F(k; lam_j) > u}`` and ``k_{j+1}``. A branch-free pass finds ``k_j``
-      within two steps of the guide and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are
-      then equal); the rest (2-4 %) are finished exactly by :func:`poisson_finish`.
+    * Below ``exact_below``, exact inversion ``X = min{k : F(k; lam) > u}``: the code table's
+      cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
+      (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
+      and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
+      bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
+      are finished exactly by :func:`poisson_finish`.
+    * At and above it, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised over the row
+      (where any element is that bright) and blended in.
     """
-    lam, gathered, z, scratch = work[0], work[1], work[2], work[3]
-    dark, bright, column = index[0], index[1], index[2]
-    n_dark = n_bright = 0
-    for x in range(value.size):  # branch-free compaction
+    lam, z, scratch = work[0], work[1], work[2]
+    cell, pending = index[0], index[1]
+    rows = code.size // CODE_U_BINS
+    top = np.float32(rows - 2)  # bright elements look up a valid cell too, then are overwritten
+    n_dark = 0
+    for x in range(value.size):  # vectorised
         lam[x] = max(value[x] / k, np.float32(0.0))
-        is_dark = np.int64(lam[x] < exact_below)
-        dark[n_dark] = x
-        bright[n_bright] = x
-        n_dark += is_dark
-        n_bright += 1 - is_dark
-    if n_bright:
-        for i in range(n_bright):
-            gathered[i] = u[bright[i]]
-        normal_quantile_(gathered[:n_bright], scratch[:n_bright], z[:n_bright])
-        for i in range(n_bright):
-            x = bright[i]
-            value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
-    bins, stride = np.uint64(GUIDE_BINS), np.uint64(columns)
+        row = np.int64(min(lam[x] * _INV_STEP, top))
+        cell[x] = row * CODE_U_BINS + np.int64(u[x] * _CODE_U_BINS)
+        n_dark += np.int64(lam[x] < exact_below)
     n_pending = 0
-    for i in range(n_dark):  # no branch: the CPU cannot predict these comparisons
-        x = dark[i]
+    if n_dark:
+        for x in range(value.size):  # one load each; no branch: the comparisons are unpredictable
+            c = code[cell[x]]
+            value[x] = np.float32(c) * k
+            cell[x] = -1 - c  # the lower bracket, read where the cell is ambiguous
+            pending[n_pending] = x
+            n_pending += np.int64((c < 0) & (lam[x] < exact_below))
+    if n_dark < value.size:  # over the whole row, vectorised, then blended in
+        normal_quantile_(u, scratch, z)
+        for x in range(value.size):
+            gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
+            value[x] = value[x] if lam[x] < exact_below else gaussian
+    stride = np.uint64(columns)
+    n_finish = 0
+    for i in range(n_pending):  # the ambiguous cells, by the same branch-free search
+        x = pending[i]
         row = np.uint64(lam[x] * _INV_STEP)
         u64 = np.float64(u[x])
         at = row * stride
-        start = at + np.uint64(guide[row * bins + np.uint64(u[x] * _GUIDE)])
+        start = at + np.uint64(cell[x] + _SHIFT_TERMS)
         # two steps up the (non-decreasing) row from three independent loads
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
-        c = start - at + np.uint64(below_0) + np.uint64(below_1)
-        value[x] = np.float32(np.int64(c) - _SHIFT_TERMS) * k
-        dark[n_pending] = x  # overwrites only entries already read
-        column[n_pending] = c
-        n_pending += np.int64((below_1 & below_2) | (cdf[at + stride + c] <= u64))
-    for i in range(n_pending):
-        x = dark[i]
-        value[x] = poisson_finish(lam[x], u[x], column[i], cdf, columns) * k
+        column = start - at + np.uint64(below_0) + np.uint64(below_1)
+        value[x] = np.float32(np.int64(column) - _SHIFT_TERMS) * k
+        pending[n_finish] = x  # overwrites only entries already read
+        cell[x] = column
+        n_finish += np.int64((below_1 & below_2) | (cdf[at + stride + column] <= u64))
+    for i in range(n_finish):
+        x = pending[i]
+        value[x] = poisson_finish(lam[x], u[x], cell[x], cdf, columns) * k
 
 
 @jit
@@ -215,7 +215,7 @@ def uniforms_(key, start, out):
 @jit
 def noise_chain(
     data, out, gamma_isp, ratio, gain, read_scale, tukey_lambda, row_scale, bias_dn, seeds,
-    shot, read, row, quantize, white_level, g_n, inv_g_n, exact_below, guide, cdf_table,
+    shot, read, row, quantize, white_level, g_n, inv_g_n, exact_below, code, cdf_table,
 ):
     """The noise chain on ``data`` (B, C, H, W) float32 into ``out`` (same shape), row by row.
 
@@ -233,10 +233,10 @@ def noise_chain(
     z = np.empty(width, np.float32)
     scratch = np.empty(width, np.float32)
     scratch_2 = np.empty(width, np.float32)
-    work = np.empty((4, width), np.float32)
-    index = np.empty((3, width), np.int64)
+    work = np.empty((3, width), np.float32)
+    index = np.empty((2, width), np.int64)
     columns = cdf_table.shape[1]
-    guide_flat, cdf_flat = guide.reshape(-1), cdf_table.reshape(-1)
+    code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     offsets = np.empty(channels * height, np.float32)
     row_scratch = np.empty(channels * height, np.float32)
     for b in range(batch):
@@ -259,7 +259,7 @@ def noise_chain(
                     value[:] = data[b, c, y]
                 if shot:
                     uniforms_(shot_key, base, u)
-                    shot_noise_(value, u, k, exact_below, guide_flat, cdf_flat, columns, work, index)
+                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index)
                 if read != READ_NONE:
                     uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
@@ -299,13 +299,13 @@ def fused_noise(
         return (torch.zeros(batch) if value is None else value).float().contiguous().numpy()
 
     bias = torch.zeros(batch, channels) if bias_dn is None else bias_dn
-    guide, cdf_table = poisson_tables(float(exact_below))
+    code, cdf_table = poisson_tables(float(exact_below))
     out = torch.empty_like(data)
     done = run(
         noise_chain, data.contiguous().numpy(), out.numpy(), gamma_isp, per_sample(ratio), per_sample(gain),
         per_sample(read_scale), per_sample(tukey_lambda), per_sample(row_scale), bias.float().contiguous().numpy(),
         seeds.to(torch.int64).contiguous().numpy().view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
         np.float32(white_level), np.float32(g_n), np.float32(1.0 / g_n), np.float32(exact_below),
-        guide, cdf_table,
+        code, cdf_table,
     )
     return out if done else None
