@@ -91,9 +91,17 @@ def check_image(image, name: str = "image") -> tuple[torch.Tensor, bool]:
 def clamp_unit_range(value: torch.Tensor, name: str) -> torch.Tensor:
     """``value`` if it lies in [0, 1]; clamped to [0, 1] if within :data:`RESAMPLING_TOLERANCE`.
 
-    Raises ``ValueError`` for NaN or Inf and for values further outside. One ``aminmax`` pass
-    (and one host sync); the clamp makes a copy only when needed.
+    Raises ``ValueError`` for NaN or Inf and for values further outside. On the CPU: one
+    ``aminmax`` pass, and the clamp makes a copy only when needed. On other devices (CUDA) the
+    check needs no host sync: the same bounds are asserted on the device
+    (``torch._assert_async``: a bad value fails at the next synchronisation, as a device-side
+    assert rather than a ``ValueError``) and the value is always clamped (a copy).
     """
+    if value.device.type != "cpu" and value.numel():
+        lo, hi = torch.aminmax(value.detach())
+        bounds = (lo >= -RESAMPLING_TOLERANCE) & (hi <= 1.0 + RESAMPLING_TOLERANCE)  # False for NaN
+        torch._assert_async(bounds, f"daynight_aug: {name}: expected finite values in [0, 1]")
+        return value.clamp(0.0, 1.0)
     lo, hi = check_finite(value, name, "in [0, 1]")
     if lo >= 0.0 and hi <= 1.0:
         return value

@@ -305,12 +305,10 @@ def _tukey_lambda_quantile(u: torch.Tensor, lam) -> torch.Tensor:
     lam = per_sample(lam, u)
     log_u, log_1mu = torch.log(u), torch.log1p(-u)
     near_zero = lam.abs() < 1e-6
-    if bool(near_zero.all()):
-        return log_u.sub_(log_1mu)
+    if lam.device.type == "cpu" and not bool(near_zero.any()):  # skips a pass; elsewhere no host sync
+        return torch.exp(log_u * lam).sub_(torch.exp(log_1mu * lam)).div_(lam)
     safe_lam = torch.where(near_zero, torch.ones_like(lam), lam)
     general = torch.exp(log_u * safe_lam).sub_(torch.exp(log_1mu * safe_lam)).div_(safe_lam)
-    if not bool(near_zero.any()):
-        return general
     return torch.where(near_zero, log_u - log_1mu, general)
 
 

@@ -520,6 +520,12 @@ def unprocess(
     """
     batched, unbatched = check_image(image, "image")
     _check_params(params, batched.shape[0])
+    raw = _unprocess(batched, params, mosaic)
+    return raw[0] if unbatched else raw
+
+
+def _unprocess(batched: torch.Tensor, params, mosaic: bool) -> torch.Tensor:
+    """:func:`unprocess` of a checked ``(B, 3, H, W)`` image and record (no host sync)."""
     x = _up(batched)
     linear = gamma_expansion(inverse_smoothstep(x))
     cam = apply_ccm(linear, params.rgb_to_cam)
@@ -527,8 +533,7 @@ def unprocess(
     raw = cam.clamp(0.0, 1.0)
     if mosaic:
         raw = _mosaic(raw)
-    raw = raw.to(image.dtype)
-    return raw[0] if unbatched else raw
+    return raw.to(batched.dtype)
 
 
 def _check_size(size, raw: torch.Tensor) -> tuple[int, int]:
@@ -595,10 +600,16 @@ def process(
     check_finite(batched, "raw")
     H, W = _check_size(size, batched)
     _check_params(params, batched.shape[0])
+    out = _process(batched, params, (H, W))
+    return out[0] if unbatched else out
+
+
+def _process(batched: torch.Tensor, params, size: tuple[int, int]) -> torch.Tensor:
+    """:func:`process` of a checked, finite ``(B, 4 or 3, h, w)`` raw, record and ``size``
+    (no host sync)."""
     x = _up(batched)
     x = apply_gains(x, params.red_gain, params.blue_gain, params.brightness_gain).clamp(0.0, 1.0)
     if x.shape[1] == 4:
-        x = demosaic(x)[..., :H, :W]
+        x = demosaic(x)[..., : size[0], : size[1]]
     linear = apply_ccm(x, params.cam_to_rgb).clamp(0.0, 1.0)
-    out = smoothstep(gamma_compression(linear)).clamp(0.0, 1.0).to(raw.dtype)
-    return out[0] if unbatched else out
+    return smoothstep(gamma_compression(linear)).clamp(0.0, 1.0).to(batched.dtype)

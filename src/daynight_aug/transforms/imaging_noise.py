@@ -194,14 +194,16 @@ class ImagingNoise(RandomTransform):
             "noise_seed": NON_NEGATIVE,
         }
         check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in checks.items()})
+        if self.isp == "unprocess":
+            unprocessing._check_params(params.isp, params.batch_size)
 
     def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         if self.isp == "unprocess":
-            linear = unprocessing.unprocess(image, params.isp)
+            linear = unprocessing._unprocess(image, params.isp, mosaic=True)
             raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
             noisy = self.add_noise(raw, params)
             linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
-            return unprocessing.process(linear, params.isp, image.shape[-2:])
+            return unprocessing._process(linear, params.isp, tuple(image.shape[-2:]))
         fused = self._fused(image, params, isp_in_kernel=True)
         if fused is not None:
             return fused

@@ -1,0 +1,56 @@
+"""The torch path (what CUDA runs) needs no host sync per call (issue 9, item 3).
+
+A tensor on the ``meta`` device has a shape and no data: reading a value from it (``.item()``,
+``bool()``, ``.tolist()``, ``float()``, a data-dependent shape such as ``nonzero``) raises. A
+transform that runs end to end on a meta image therefore never waits on the device. The record
+is sampled on the CPU, as ``__call__`` does, and validated there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from daynight_aug import ImagingNoise
+from daynight_aug._checks import check_image
+from daynight_aug.functional import kernels
+
+
+@pytest.fixture
+def torch_path(monkeypatch):
+    monkeypatch.setenv(kernels.ENV_SWITCH, "0")
+
+
+def meta_image(batch: int = 2) -> torch.Tensor:
+    return torch.empty(batch, 3, 24, 40, device="meta")
+
+
+@pytest.mark.parametrize("noise", ["P+TL", "P+N", "N", "P"])
+@pytest.mark.parametrize("options", [{}, {"row": True, "quantize": True}, {"isp": "unprocess"}])
+def test_imaging_noise_runs_without_reading_the_device(noise, options, torch_path):
+    out = ImagingNoise(noise=noise, **options)(meta_image(), generator=torch.Generator().manual_seed(0))
+    assert out.device.type == "meta" and out.shape == (2, 3, 24, 40)
+
+
+def test_a_read_from_the_device_would_fail_this_test():
+    # the premise of the tests above: a host read of a meta tensor raises
+    with pytest.raises((RuntimeError, NotImplementedError)):
+        bool(meta_image().sum() > 0)
+
+
+def test_image_check_off_the_cpu_asserts_on_the_device_and_clamps():
+    batched, unbatched = check_image(meta_image()[0])
+    assert batched.shape == (1, 3, 24, 40) and unbatched
+    # on the CPU the same values still fail with a ValueError at once
+    with pytest.raises(ValueError, match="image: expected values in"):
+        check_image(torch.full((3, 4, 4), 2.0))
+
+
+def test_imaging_noise_still_refuses_a_bad_unprocessing_record_before_applying():
+    t = ImagingNoise(isp="unprocess")
+    p = t.sample_params(1, torch.Generator().manual_seed(0))
+    bad = dataclasses.replace(p, isp=dataclasses.replace(p.isp, red_gain=-p.isp.red_gain))
+    with pytest.raises(ValueError, match="positive gains"):
+        t.apply(torch.rand(3, 8, 8), bad)
