@@ -92,9 +92,7 @@ def main() -> None:
         for threads in args.threads:
             set_threads(threads)
             g = torch.Generator().manual_seed(0)
-            bp = BrightnessPeak(bank)
-            for i in range(len(bank)):  # every bank item loaded and resized before timing
-                bp._working_copy(i, tensor.device)
+            bp = BrightnessPeak(bank).prepare(tensor.device)  # every bank item loaded and resized before timing
             scene = road_scene(h, w)
             variants = {
                 PAPER: lambda x: bp(x, generator=g),

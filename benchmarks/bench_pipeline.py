@@ -52,7 +52,7 @@ def kernels_off(fn):
 
 def gpu_batch(bank, seconds: float) -> None:
     device = torch.device("cuda")
-    pipeline = both_stages(bank)
+    pipeline = both_stages(bank).prepare(device)
     images = torch.rand(12, 3, 256, 768, device=device)
     scene = road_scene(256, 768)
     depth = scene["depth"][None].expand(12, 1, 256, 768).to(device)
@@ -84,7 +84,7 @@ def main() -> None:
         scene = road_scene(h, w)
         for threads in args.threads:
             set_threads(threads)
-            pipeline = both_stages(bank)
+            pipeline = both_stages(bank).prepare()  # every bank item's working copy, before timing
             g = torch.Generator().manual_seed(0)
             albu = A.Compose([AlbuDayToNight(pipeline, p=1.0)], seed=0)
             with_depth = lambda: pipeline(tensor, generator=g, **scene)

@@ -74,7 +74,7 @@ def main() -> None:
     tests = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", CUDA_TESTS, "tests"])
     print(f"CUDA tests: exit status {tests.returncode}")
     device = torch.device("cuda")
-    pipeline = DayToNight(BrightnessPeak(ProceduralBank()), ImagingNoise(), 1.0, 1.0, seed=0)
+    pipeline = DayToNight(BrightnessPeak(ProceduralBank()), ImagingNoise(), 1.0, 1.0, seed=0).prepare(device)
     images, aux = batch_inputs(device)
     ms = time_batch(pipeline, images, aux, args.seconds)
     print(f"DayToNight, both stages + reflections, 12x3x256x768: {ms:.2f} ms per batch (target < 2 ms)")

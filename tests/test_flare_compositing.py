@@ -180,3 +180,20 @@ def test_errors():
         BrightnessPeak(blob_bank(), colour="rainbow")
     with pytest.raises(ValueError, match="image: expected 3 colour channels"):
         BrightnessPeak(blob_bank())(torch.rand(1, 1, 8, 8))
+
+
+def test_prepare_builds_every_working_copy_and_changes_no_image():
+    from daynight_aug import DayToNight, ImagingNoise
+
+    image = torch.rand(2, 3, 32, 48, generator=torch.Generator().manual_seed(1))
+    lazy = BrightnessPeak(blob_bank())
+    eager = BrightnessPeak(blob_bank())
+    pipeline = DayToNight(eager, ImagingNoise(), seed=0)
+    assert pipeline.prepare() is pipeline
+    assert set(eager._working) == {(i, "cpu") for i in range(len(eager.bank))}
+    before = dict(eager._working)
+    for _ in range(3):
+        a = lazy(image, generator=torch.Generator().manual_seed(7))
+        b = eager(image, generator=torch.Generator().manual_seed(7))
+        assert torch.equal(a, b)
+    assert all(eager._working[key] is value for key, value in before.items())  # nothing rebuilt

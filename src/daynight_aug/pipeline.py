@@ -175,6 +175,12 @@ class DayToNight:
             raise TypeError(f"pipeline: expected a daynight_aug.DayToNight, its to_dict(), or None, got {type(pipeline).__name__}")
         return pipeline
 
+    def prepare(self, device="cpu") -> DayToNight:
+        """Build the light sources' working copies on ``device`` now (:meth:`BrightnessPeak.prepare`);
+        returns ``self``."""
+        self.bpg.prepare(device)
+        return self
+
     # -- randomness -------------------------------------------------------------------------------
 
     def generator_for(self, key) -> list[torch.Generator]:

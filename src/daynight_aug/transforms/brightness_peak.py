@@ -642,6 +642,21 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"intrinsics: expected shape {(b, 3, 3)}, (1, 3, 3) or (3, 3), got {given}")
         return depth.to(image), intrinsics.to(image), camera_height
 
+    def prepare(self, device="cpu") -> BrightnessPeak:
+        """Build every bank item's working copy on ``device`` now; returns ``self``.
+
+        Each item is otherwise checked, resized to ``light_resolution`` and cached on its first
+        use (about 5 ms for a 512 px item on one CPU thread), so the first calls of an epoch
+        cost more than later ones. Call it before timing, or once per DataLoader worker (e.g.
+        in ``worker_init_fn``) for even step times. The images are the same either way.
+        """
+        device = torch.device(device)
+        if device.type == "cuda" and device.index is None:  # the key a CUDA image's device gives
+            device = torch.device("cuda", torch.cuda.current_device())
+        for index in range(len(self.bank)):
+            self._working_copy(index, device)
+        return self
+
     def _working_copy(self, index: int, device) -> tuple[torch.Tensor, torch.Tensor]:
         """Bank item ``index`` at ``light_resolution`` on ``device``, and its mean luminance."""
         key = (index, str(device))
