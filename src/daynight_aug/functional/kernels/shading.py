@@ -209,11 +209,11 @@ def _copy_rows(source, target):
 
 @jit(error_model="numpy")
 def upsample_masked_(shaded, depth, out, columns):
-    """``out`` (3, H, W) = ``shaded`` (3, h, w) upsampled bilinearly (``align_corners=False``),
-    0 where ``depth`` (H, W) is invalid; ``columns`` (2, 3, W) scratch: the two source rows
-    interpolated along x."""
+    """``out`` (H, W, 3), channels last, = ``shaded`` (3, h, w) upsampled bilinearly
+    (``align_corners=False``), 0 where ``depth`` (H, W) is invalid; ``columns`` (2, 3, W)
+    scratch: the two source rows interpolated along x."""
     _, h, w = shaded.shape
-    channels, height, width = out.shape
+    height, width, channels = out.shape
     scale_y, scale_x = np.float32(h / height), np.float32(w / width)
     zero, one, half = np.float32(0.0), np.float32(1.0), np.float32(0.5)
     x0 = np.empty(width, np.int64)
@@ -239,12 +239,17 @@ def upsample_masked_(shaded, depth, out, columns):
         if held_bottom != y1:
             _interpolate_rows(shaded, y1, x0, x1, wx, columns[1])
             held_bottom = y1
-        mask = depth[y]
-        for c in range(channels):
-            top, bottom, target = columns[0, c], columns[1, c], out[c, y]
-            for x in range(width):
-                value = (one - wy) * top[x] + wy * bottom[x]
-                target[x] = value if mask[x] > 0 and mask[x] < np.inf else zero
+        mask, target = depth[y], out[y].reshape(-1)
+        top_r, top_g, top_b = columns[0, 0], columns[0, 1], columns[0, 2]
+        bottom_r, bottom_g, bottom_b = columns[1, 0], columns[1, 1], columns[1, 2]
+        for x in range(width):  # the three channels of a pixel side by side
+            keep = mask[x] > 0 and mask[x] < np.inf
+            red = (one - wy) * top_r[x] + wy * bottom_r[x]
+            green = (one - wy) * top_g[x] + wy * bottom_g[x]
+            blue = (one - wy) * top_b[x] + wy * bottom_b[x]
+            target[3 * x] = red if keep else zero
+            target[3 * x + 1] = green if keep else zero
+            target[3 * x + 2] = blue if keep else zero
 
 
 @jit(error_model="numpy")
@@ -252,7 +257,8 @@ def reflections_kernel(image, depth, rows, cols, k, gamma, position, rgb, intens
     """The module's chain for a batch: ``image`` (B, 3, H, W), ``depth`` (B, H, W) metric,
     ``rows`` (h,) and ``cols`` (w,) int64 nearest-pixel indices, ``k`` (B, 5) shading-grid
     intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,), ``position`` and ``rgb`` (B, N, 3),
-    ``intensity`` (B, N); writes ``out`` (B, 3, H, W)."""
+    ``intensity`` (B, N); writes ``out`` (B, H, W, 3), channels last (the layout of the
+    placed lights it is added to)."""
     batch, channels, height, width = image.shape
     h, w = rows.size, cols.size
     plane = np.empty((3, h, w), np.float32)
@@ -289,10 +295,12 @@ def fused_reflections(
     ``image`` (B, 3, H, W) sRGB, ``metric_depth`` (B, 1, H, W) metres, ``intrinsics`` (B, 3, 3)
     in pixels of the ``size`` = (h, w) shading grid, ``gamma`` (B,) the compositing gamma,
     ``light_position`` (B, N, 3) metres, ``light_rgb`` (B, N, 3), ``light_intensity`` (B, N)
-    white level x m^2 (0: no light). Returns (B, 3, H, W) linear radiance.
+    white level x m^2 (0: no light). Returns (B, 3, H, W) linear radiance in
+    ``torch.channels_last`` memory format (the placed lights' format, so adding the two is one
+    contiguous pass).
     """
     height, width = image.shape[-2:]
-    out = torch.empty_like(image)
+    out = torch.empty_like(image, memory_format=torch.channels_last)
 
     def array(t):
         return t.float().contiguous().numpy()
@@ -300,6 +308,7 @@ def fused_reflections(
     done = run(
         reflections_kernel, array(image), array(metric_depth[:, 0]), nearest_index(height, size[0]).numpy(),
         nearest_index(width, size[1]).numpy(), pinhole_entries(intrinsics), array(gamma), array(light_position), array(light_rgb),
-        array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance), out.numpy(),
+        array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance),
+        out.permute(0, 2, 3, 1).numpy(),
     )
     return out if done else None
