@@ -502,14 +502,38 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
         ground_plane(depth, k, max_pixels=0)
 
 
+def test_the_ground_fit_kernel_gives_the_torch_path_plane_with_every_option(monkeypatch):
+    """A mask, given normals, float64 depth and a sample without any valid depth: the kernel
+    and the torch path agree (found flags exactly, plane to rounding, NaN where not found)."""
+    relative, _, k = noisy_ground(1, height=128, width=384)
+    mask = torch.zeros_like(relative, dtype=torch.bool)
+    mask[..., 64:, :] = True
+    normals, _ = depth_to_normals_and_mask(relative, k)
+    cases = [
+        ((relative, k), {"mask": mask}),
+        ((relative, k), {"normals": normals}),
+        ((relative.double(), k.double()), {}),
+        ((torch.cat([relative, torch.zeros_like(relative)]), k.expand(2, 3, 3)), {}),
+    ]
+    for args, kwargs in cases:
+        fused = ground_plane(*args, **kwargs)
+        with monkeypatch.context() as m:
+            m.setenv(kernels.ENV_SWITCH, "0")
+            reference = ground_plane(*args, **kwargs)
+        assert torch.equal(fused[2], reference[2]) and fused[2][0]
+        assert torch.allclose(fused[0], reference[0], atol=1e-12, equal_nan=True)
+        assert torch.allclose(fused[1], reference[1], rtol=1e-12, equal_nan=True)
+    assert not fused[2][1] and fused[1][1].isnan()
+
+
 def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
-    """The ground fit's CPU kernels (stencil normals, plane refinement) and the torch path fit the
-    same plane (real and synthetic depth, a batch); a kernel that fails falls back to torch."""
+    """The ground fit's CPU kernels (stencil normals, the fit from them) and the torch path fit
+    the same plane (real and synthetic depth, a batch); a kernel that fails falls back to torch."""
     relative, _, k = noisy_ground(1, height=256, width=768)
     real, k_real = motorcycle()
     cases = [(torch.cat([relative, relative * 3]), k.expand(2, 3, 3)), (real.float() * 0.01, k_real.float())]
     calls = []
-    for name in ("stencil_normals_", "refine_plane_"):
+    for name in ("stencil_normals_", "fit_ground_"):
         real_kernel = getattr(geometry_kernel, name)
         monkeypatch.setattr(geometry_kernel, name, lambda *a, real=real_kernel, name=name: calls.append(name) or real(*a))
     for depth, kk in cases:
@@ -519,7 +543,7 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
             reference = ground_plane(depth, kk)
         assert torch.equal(fused[2], reference[2])
         assert torch.allclose(fused[0], reference[0], atol=1e-9) and torch.allclose(fused[1], reference[1], rtol=1e-9)
-    assert sorted(calls) == ["refine_plane_"] * 2 + ["stencil_normals_"] * 2
+    assert sorted(calls) == ["fit_ground_"] * 2 + ["stencil_normals_"] * 2
     monkeypatch.setattr(kernels, "_failed", [])
 
     def broken(*args):

@@ -482,17 +482,14 @@ def _fit_plane(points: torch.Tensor, mask: torch.Tensor):
     return n, h
 
 
+_REFINE_FACTORS = (4.0, 2.0, 1.0)  # the refinements' tolerances, times inlier_tolerance
+
+
 def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: float):
     """Steps 3-4 of :func:`ground_scale`'s estimator from the robust start ``n`` (B, 3), ``h``
     (B,): three inlier selections and least-squares fits (tolerances ``4t, 2t, t``), then the
     median height of the final inliers. ``points``, ``normals`` (B, 3, M) float64, ``usable``
-    (B, M) bool. Returns ``(n (B, 3), estimate (B,), inlier count (B,))``; on CPU one kernel
-    (``kernels.geometry.refine_plane``)."""
-    factors = (4.0, 2.0, 1.0)
-    if kernels.accepts(points, dtypes=(torch.float64,)):
-        fused = geometry_kernel.refine_plane(points, normals, usable, n, h, cos_max, [f * tolerance for f in factors], tolerance)
-        if fused is not None:
-            return fused[0], fused[2], fused[3]
+    (B, M) bool. Returns ``(n (B, 3), estimate (B,), inlier count (B,))``."""
 
     def on_plane(n, h, tolerance):
         """Pixels with a normal within the cone around ``n`` and a height within tolerance."""
@@ -501,11 +498,31 @@ def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: floa
         close = (heights - h[:, None]).abs() <= tolerance * h[:, None]  # False for NaN h
         return usable & facing & close, heights
 
-    for factor in factors:
+    for factor in _REFINE_FACTORS:
         inliers, _ = on_plane(n, h, factor * tolerance)
         n, h = _fit_plane(points, inliers)
     inliers, heights = on_plane(n, h, tolerance)
     return n, _masked_median(heights, inliers), inliers.sum(dim=-1)
+
+
+def _fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerance: float):
+    """:func:`ground_plane`'s fit from the sampled normals on (torch ops; on CPU one kernel,
+    ``kernels.geometry.fit_ground``): ``(n (B, 3), estimate (B,), inlier count (B,), candidate
+    count (B,))``."""
+    b, _, hh, ww = depth.shape
+    # float64 from here: the plane fits sum over all fitted pixels
+    points, valid = _grid_points(depth, k, *_sampled_pixels(hh, ww, step, depth.device))
+    m = points.shape[2] * points.shape[3]
+    points = points.reshape(b, 3, m)
+    nrm = normals.to(torch.float64).reshape(b, 3, m)
+    usable = (valid & allowed).reshape(b, m) & has_normal.reshape(b, m)
+    candidates = usable & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
+
+    n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
+    n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
+    h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
+    n, estimate, inlier_count = _refine_plane(points, nrm, usable, n, h, cos_max, tolerance)
+    return n, estimate, inlier_count, candidates.sum(dim=-1)
 
 
 def ground_plane(
@@ -570,23 +587,15 @@ def ground_plane(
             raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
         normals_c, has_normal = _normalise(_subsample(normals, step).to(device=device, dtype=out_dtype), torch.ones_like(allowed))
 
-    # float64 from here: the plane fits sum over all fitted pixels
-    points, valid = _grid_points(depth_c, k, *_sampled_pixels(hh, ww, step, device))
-    m = points.shape[2] * points.shape[3]
-    points = points.reshape(b, 3, m)
-    nrm = normals_c.to(torch.float64).reshape(b, 3, m)
-    base = (valid & allowed).reshape(b, m)
-
     cos_max = math.cos(math.radians(max_angle_deg))
-    usable = base & has_normal.reshape(b, m)
-    candidates = usable & (-nrm[:, 1] >= cos_max) & (points[:, 1] > 0)
-    n_candidates = candidates.sum(dim=-1)
-
-    n = torch.stack([_masked_median(nrm[:, c], candidates) for c in range(3)], dim=-1)
-    n = n / torch.linalg.vector_norm(n, dim=-1, keepdim=True)
-    h = _masked_median(-(n.unsqueeze(-1) * points).sum(dim=1), candidates)
-
-    n, estimate, inlier_count = _refine_plane(points, nrm, usable, n, h, cos_max, inlier_tolerance)
+    fused = None
+    if kernels.accepts(depth_c, dtypes=(torch.float32, torch.float64)):  # the rest of the fit in one kernel
+        tolerances = [f * inlier_tolerance for f in _REFINE_FACTORS]
+        fused = geometry_kernel.fit_ground(depth_c, k, step, allowed, normals_c, has_normal, cos_max, tolerances, inlier_tolerance)
+    if fused is not None:
+        n, estimate, inlier_count, n_candidates = fused
+    else:
+        n, estimate, inlier_count, n_candidates = _fit_ground(depth_c, k, step, allowed, normals_c, has_normal, cos_max, inlier_tolerance)
 
     upright = -n[:, 1] >= cos_max  # NaN compares False
     represented = step * step  # depth-map pixels per fitted pixel

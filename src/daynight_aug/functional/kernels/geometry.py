@@ -6,9 +6,11 @@ pixel and its four immediate neighbours (central differences, one-sided next to 
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
 :func:`masked_median` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
 selection over the masked values of each row: the same element, 2-3x faster.
-:func:`refine_plane` is ``geometry._refine_plane`` (inliers, least-squares plane, three times,
-then the median height) in one pass per refinement; float64, agreeing with the torch path to
-rounding (its sums and the 3x3 solve round differently).
+:func:`fit_ground` is the rest of ``geometry.ground_plane``'s fit in one call: the sampled
+points, the candidates, the robust start by those medians, and :func:`refine_plane_`
+(``geometry._refine_plane``: inliers, least-squares plane, three times, then the median height)
+in one pass per refinement; float64, agreeing with the torch path to rounding (its sums, norms
+and the 3x3 solve round differently).
 """
 
 from __future__ import annotations
@@ -229,15 +231,75 @@ def refine_plane_(points, normals, usable, start_n, start_h, cos_max, tolerances
         out_n[b, 0], out_n[b, 1], out_n[b, 2], out_h[b] = n0, n1, n2, h
 
 
-def refine_plane(points, normals, usable, start_n, start_h, cos_max: float, tolerances, final: float):
-    """:func:`refine_plane_` on CPU float64 tensors: ``(n (B, 3), h (B,), estimate (B,), count
-    (B,))``, or None if the kernel failed."""
-    b = points.shape[0]
-    out_n, out_h, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
-    out_count = torch.empty(b, dtype=torch.int64)
+@jit(error_model="numpy")
+def fit_ground_(depth, k, step, allowed, normals, has_normal, cos_max, tolerances, final, out_n, out_estimate, out_count, out_candidates):
+    """``geometry.ground_plane``'s fit from its sampled normals on: per sample, the points and
+    masks of the sampled pixels, the candidates, the robust start (component-wise median normal,
+    median height) and :func:`refine_plane_`.
+
+    ``depth`` (B, H, W) float32 or float64; ``k`` (B, 5) float64 ``(fx, skew, cx, fy, cy)``; ``allowed``
+    and ``has_normal`` (B, R, C) bool, ``normals`` (B, 3, R, C) at the pixels ``(o + i step,
+    o + j step)``, ``o = (step - 1) // 2``. Points ``d K^-1 [u, v, 1]`` in float64 with
+    ``geometry._grid_points``' arithmetic. Writes ``out_n`` (B, 3), ``out_estimate`` (B,),
+    ``out_count`` and ``out_candidates`` (B,) int64."""
+    batch, rows, cols = allowed.shape
+    m = rows * cols
+    offset = (step - 1) // 2
+    points = np.empty((batch, 3, m))
+    nrm = np.empty((batch, 3, m))
+    usable = np.empty((batch, m), np.bool_)
+    candidates = np.empty((batch, m), np.bool_)
+    for b in range(batch):
+        fx, skew, cx, fy, cy = k[b, 0], k[b, 1], k[b, 2], k[b, 3], k[b, 4]
+        count = 0
+        for i in range(rows):
+            row = offset + i * step
+            y = (np.float64(row) - cy) / fy
+            for j in range(cols):
+                col = offset + j * step
+                at = i * cols + j
+                d = np.float64(depth[b, row, col])
+                ok = d > 0 and d < np.inf  # finite and positive (False for NaN)
+                d = d if ok else 0.0
+                points[b, 0, at] = d * ((np.float64(col) - cx - skew * y) / fx)
+                points[b, 1, at] = d * y
+                points[b, 2, at] = d
+                for c in range(3):
+                    nrm[b, c, at] = np.float64(normals[b, c, i, j])
+                usable[b, at] = ok and allowed[b, i, j] and has_normal[b, i, j]
+                candidates[b, at] = usable[b, at] and -nrm[b, 1, at] >= cos_max and points[b, 1, at] > 0
+                count += candidates[b, at]
+        out_candidates[b] = count
+    start_n = np.empty((batch, 3))
+    start_h = np.empty(batch)
+    component = np.empty(batch)
+    for c in range(3):
+        masked_median_(nrm[:, c], candidates, component)
+        start_n[:, c] = component
+    heights = np.empty((batch, m))
+    for b in range(batch):
+        length = math.sqrt(start_n[b, 0] ** 2 + start_n[b, 1] ** 2 + start_n[b, 2] ** 2)
+        n0, n1, n2 = start_n[b, 0] / length, start_n[b, 1] / length, start_n[b, 2] / length
+        start_n[b, 0], start_n[b, 1], start_n[b, 2] = n0, n1, n2
+        for i in range(m):
+            heights[b, i] = -(n0 * points[b, 0, i] + n1 * points[b, 1, i] + n2 * points[b, 2, i])
+    masked_median_(heights, candidates, start_h)
+    refine_plane_(points, nrm, usable, start_n, start_h, cos_max, tolerances, final, out_n, np.empty(batch), out_estimate, out_count)
+
+
+def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerances, final: float):
+    """:func:`fit_ground_` on CPU tensors: ``depth`` (B, 1, H, W), ``k`` (B, 3, 3),
+    ``allowed`` (B, 1, R, C) bool or a 0-dim True, ``normals`` (B, 3, R, C) and ``has_normal``
+    (B, 1, R, C). Returns ``(n (B, 3), estimate (B,), inlier count (B,), candidate count (B,))``
+    (float64, int64), or None if the kernel failed."""
+    b, _, rows, cols = normals.shape
+    entries = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).double().contiguous().numpy()
+    allowed, has_normal = allowed.expand(b, 1, rows, cols), has_normal.expand(b, 1, rows, cols)
+    out_n, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
+    out_count, out_candidates = torch.empty(b, dtype=torch.int64), torch.empty(b, dtype=torch.int64)
     done = run(
-        refine_plane_, points.contiguous().numpy(), normals.contiguous().numpy(), usable.contiguous().numpy(),
-        start_n.contiguous().numpy(), start_h.contiguous().numpy(), float(cos_max), np.asarray(tolerances, np.float64),
-        float(final), out_n.numpy(), out_h.numpy(), out_estimate.numpy(), out_count.numpy(),
+        fit_ground_, depth[:, 0].contiguous().numpy(), entries, int(step), allowed[:, 0].contiguous().numpy(),
+        normals.contiguous().numpy(), has_normal[:, 0].contiguous().numpy(), float(cos_max),
+        np.asarray(tolerances, np.float64), float(final), out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
     )
-    return (out_n, out_h, out_estimate, out_count) if done else None
+    return (out_n, out_estimate, out_count, out_candidates) if done else None
