@@ -14,8 +14,8 @@ import pytest
 import torch
 
 from daynight_aug import ImagingNoise
-from daynight_aug._checks import check_image
-from daynight_aug.functional import kernels
+from daynight_aug._checks import check_image, require
+from daynight_aug.functional import geometry, kernels
 
 
 @pytest.fixture
@@ -54,3 +54,20 @@ def test_imaging_noise_still_refuses_a_bad_unprocessing_record_before_applying()
     bad = dataclasses.replace(p, isp=dataclasses.replace(p.isp, red_gain=-p.isp.red_gain))
     with pytest.raises(ValueError, match="positive gains"):
         t.apply(torch.rand(3, 8, 8), bad)
+
+
+def test_require_raises_on_the_cpu_and_asserts_on_another_device():
+    with pytest.raises(ValueError, match="x: expected > 0, got -1"):
+        require(torch.tensor(-1.0) > 0, "x: expected > 0", lambda: ", got -1")
+    require(torch.tensor(True), "never raised")
+    require(torch.empty((), dtype=torch.bool, device="meta"), "no host read")  # no data, no raise
+
+
+def test_the_re_rendering_geometry_runs_without_reading_the_device(torch_path):
+    depth, k = torch.empty(2, 1, 32, 64, device="meta"), torch.empty(2, 3, 3, device="meta")
+    xy, z = torch.empty(2, 3, 2, device="meta"), torch.empty(2, 3, device="meta")
+    normal, height, found = geometry.ground_plane(depth, k)
+    assert normal.shape == (2, 3) and height.shape == found.shape == (2,)
+    assert geometry.light_positions(xy, z, k).shape == (2, 3, 3)
+    assert geometry.light_depth_limit(xy, depth, 60.0).shape == (2, 3)
+    assert geometry.depth_to_normals_and_mask(depth, k)[0].shape == (2, 3, 32, 64)

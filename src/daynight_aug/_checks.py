@@ -100,7 +100,7 @@ def clamp_unit_range(value: torch.Tensor, name: str) -> torch.Tensor:
     if value.device.type != "cpu" and value.numel():
         lo, hi = torch.aminmax(value.detach())
         bounds = (lo >= -RESAMPLING_TOLERANCE) & (hi <= 1.0 + RESAMPLING_TOLERANCE)  # False for NaN
-        torch._assert_async(bounds, f"daynight_aug: {name}: expected finite values in [0, 1]")
+        require(bounds, f"{name}: expected finite values in [0, 1]")
         return value.clamp(0.0, 1.0)
     lo, hi = check_finite(value, name, "in [0, 1]")
     if lo >= 0.0 and hi <= 1.0:
@@ -126,6 +126,21 @@ def check_finite(value: torch.Tensor, name: str, expected: str = "") -> tuple[fl
         kind = "NaN" if math.isnan(lo) or math.isnan(hi) else "Inf"
         raise ValueError(f"{name}: expected finite values{' ' + expected if expected else ''}, got {kind}")
     return lo, hi
+
+
+def require(condition: torch.Tensor, message: str, detail=None) -> None:
+    """Raise ``ValueError(message + detail())`` unless the 0-dim bool tensor ``condition`` is True.
+
+    On the CPU at once (``detail``, a callable returning text, may read values for the
+    message). On other devices (CUDA) with no host sync: ``condition`` is asserted on the device
+    (``torch._assert_async``), so a False fails at the next synchronisation, as a device-side
+    assert naming ``message``. For checks in a transform's per-call path.
+    """
+    if condition.device.type == "cpu":
+        if not bool(condition):
+            raise ValueError(message + (detail() if detail is not None else ""))
+    else:
+        torch._assert_async(condition, f"daynight_aug: {message}")
 
 
 def check_int(value, name: str, low: int | None = None, high: int | None = None) -> int:

@@ -27,7 +27,7 @@ import math
 
 import torch
 
-from .._checks import as_batch_param, check_tensor
+from .._checks import as_batch_param, check_tensor, require
 from . import kernels
 from .kernels import geometry as geometry_kernel
 
@@ -88,19 +88,18 @@ def _check_intrinsics(intrinsics, batch: int, dtype, device, batch_source: str) 
             f"{batch_source}, got {tuple(intrinsics.shape)}"
         )
     k = intrinsics.to(device=device, dtype=dtype)
-    if not torch.isfinite(k).all():
-        raise ValueError(f"{name}: expected finite values, got NaN or Inf")
-    if not ((k[:, 0, 0] > 0).all() and (k[:, 1, 1] > 0).all()):
-        raise ValueError(
-            f"{name}: expected focal lengths fx = K[0, 0] > 0 and fy = K[1, 1] > 0 (pixels), got "
-            f"fx = {k[:, 0, 0].tolist()}, fy = {k[:, 1, 1].tolist()}"
-        )
+    require(torch.isfinite(k).all(), f"{name}: expected finite values, got NaN or Inf")
+    require(
+        (k[:, 0, 0] > 0).all() & (k[:, 1, 1] > 0).all(),
+        f"{name}: expected focal lengths fx = K[0, 0] > 0 and fy = K[1, 1] > 0 (pixels)",
+        lambda: f", got fx = {k[:, 0, 0].tolist()}, fy = {k[:, 1, 1].tolist()}",
+    )
     lower = torch.stack([k[:, 1, 0], k[:, 2, 0], k[:, 2, 1], k[:, 2, 2] - 1.0], dim=-1)
-    if not (lower.abs() <= 1e-6).all():
-        raise ValueError(
-            f"{name}: expected an upper-triangular pinhole matrix with last row [0, 0, 1] and "
-            f"K[1, 0] = 0, got {k[(lower.abs() > 1e-6).any(-1)][0].tolist()}"
-        )
+    require(
+        (lower.abs() <= 1e-6).all(),
+        f"{name}: expected an upper-triangular pinhole matrix with last row [0, 0, 1] and K[1, 0] = 0",
+        lambda: f", got {k[(lower.abs() > 1e-6).any(-1)][0].tolist()}",
+    )
     return k
 
 
@@ -108,8 +107,7 @@ def _check_pixel_xy(pixel_xy, name: str = "pixel_xy") -> torch.Tensor:
     check_tensor(pixel_xy, name)
     if pixel_xy.ndim != 3 or pixel_xy.shape[-1] != 2 or pixel_xy.shape[0] == 0:
         raise ValueError(f"{name}: expected shape (B, N, 2) holding (x, y) pixels, got {tuple(pixel_xy.shape)}")
-    if not torch.isfinite(pixel_xy).all():
-        raise ValueError(f"{name}: expected finite pixel coordinates, got NaN or Inf")
+    require(torch.isfinite(pixel_xy).all(), f"{name}: expected finite pixel coordinates, got NaN or Inf")
     return pixel_xy.to(_compute_dtype(pixel_xy.dtype))
 
 
@@ -117,8 +115,7 @@ def _positive_batch_param(value, batch: int, name: str, device, dtype) -> torch.
     if isinstance(value, torch.Tensor):
         check_tensor(value, name)
     t = as_batch_param(value, batch, name, device, dtype=dtype)
-    if not (torch.isfinite(t).all() and (t > 0).all()):
-        raise ValueError(f"{name}: expected finite values > 0, got {t.tolist()}")
+    require(torch.isfinite(t).all() & (t > 0).all(), f"{name}: expected finite values > 0", lambda: f", got {t.tolist()}")
     return t
 
 
@@ -800,8 +797,7 @@ def light_positions(pixel_xy: torch.Tensor, z: torch.Tensor, intrinsics: torch.T
     b, count = xy.shape[:2]
     if z.shape != (b, count):
         raise ValueError(f"z: expected shape {(b, count)} like pixel_xy {tuple(pixel_xy.shape)}, got {tuple(z.shape)}")
-    if not (torch.isfinite(z).all() and (z > 0).all()):
-        raise ValueError("z: expected finite light depths > 0 (metres)")
+    require(torch.isfinite(z).all() & (z > 0).all(), "z: expected finite light depths > 0 (metres)")
     dtype = torch.float64 if torch.float64 in (xy.dtype, z.dtype) else torch.float32
     xy, zz = xy.to(dtype), z.to(device=xy.device, dtype=dtype)
     k = _check_intrinsics(intrinsics, b, dtype, xy.device, f"pixel_xy {tuple(pixel_xy.shape)}")
