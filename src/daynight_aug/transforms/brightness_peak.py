@@ -460,12 +460,21 @@ class BrightnessPeak(RandomTransform):
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
         depth, intrinsics, _ = scene
         metric = depth * params.metric_scale.reshape(-1, 1, 1, 1)
-        reflected = self.reflections(image, params, lights, metric, intrinsics)
-        if measured:
-            image = image * self._background_factor(params, metric)
         if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
-            return torch.clamp(self._composite(image, light_sum, params) + reflected, 0.0, 1.0)
-        return self._composite(image, light_sum + reflected, params)
+            reflected = self.reflections(image, params, lights, metric, intrinsics)
+            darkened = self._darken_background(image, params, metric, measured)
+            return torch.clamp(self._composite(darkened, light_sum, params) + reflected, 0.0, 1.0)
+        # the placed lights are this call's own tensor: the kernel adds the reflections into it
+        lit = self.reflections(image, params, lights, metric, intrinsics, add_to=light_sum)
+        return self._composite(self._darken_background(image, params, metric, measured), lit, params)
+
+    def _darken_background(self, image, params, metric_depth, measured: bool) -> torch.Tensor:
+        """``image`` times :meth:`_background_factor` where the depth is measured; the image
+        itself where no sample darkens its background on CPU (no pass)."""
+        if not measured:
+            return image
+        factor = self._background_factor(params, metric_depth)
+        return image if factor is None else image * factor
 
     def _composite(self, image, light_sum, params) -> torch.Tensor:
         """Paper Eq. 4 with the roll-off and, where a sample's target is below 1, auto-exposure."""
@@ -477,16 +486,18 @@ class BrightnessPeak(RandomTransform):
     def _background_factor(self, params, metric_depth) -> torch.Tensor:
         """(B, 1, H, W): ``background_darken`` on sky and far pixels (invalid depth or beyond
         ``far_depth``), 1 elsewhere; applied to the day image before Eq. 4. On CPU, where no
-        sample darkens its background (the default), a 0-dim 1 (no full-image passes)."""
+        sample darkens its background (the default), None (no full-image passes)."""
         factor = params.background_darken.to(metric_depth).reshape(-1, 1, 1, 1)
         if metric_depth.device.type == "cpu" and bool((factor == 1).all()):  # no host sync on CPU
-            return torch.ones((), dtype=metric_depth.dtype)
+            return None
         far = ~(torch.isfinite(metric_depth) & (metric_depth > 0) & (metric_depth <= self.far_depth))
         return torch.where(far, factor, torch.ones((), dtype=metric_depth.dtype, device=metric_depth.device))
 
-    def reflections(self, image, params, lights, metric_depth, intrinsics) -> torch.Tensor:
+    def reflections(self, image, params, lights, metric_depth, intrinsics, add_to=None) -> torch.Tensor:
         """Sum of the reflections of every light, (B, 3, H, W), in the domain the lighting model
-        adds them in (physical: Eq. 4's linear space; paper: the encoded output).
+        adds them in (physical: Eq. 4's linear space; paper: the encoded output). With
+        ``add_to`` (B, 3, H, W), ``add_to`` plus that sum; where the CPU kernel runs and
+        ``add_to`` is in ``torch.channels_last`` format, added into ``add_to`` in place.
 
         Shaded at ``shading_scale`` of the resolution (nearest-neighbour depth, area-averaged
         image for the material, intrinsics rescaled), then upsampled bilinearly. Samples whose
@@ -501,10 +512,11 @@ class BrightnessPeak(RandomTransform):
         colour = light_colour(lights)[:, None, :].expand(-1, params.light_mask.shape[1], -1)
         position = params.light_position.to(image)
         intensity = params.light_intensity.to(image) * lit * self.reflection_gain
-        if self._fused_shading_applies(image, metric_depth):
+        in_place = add_to is not None and add_to.is_contiguous(memory_format=torch.channels_last)
+        if self._fused_shading_applies(image, metric_depth) and (add_to is None or in_place):
             fused = shading_kernel.fused_reflections(
                 image, metric_depth, k_s, small, params.gamma.to(image), position, colour, intensity,
-                self.shininess, self.specular_f0, self.min_light_distance,
+                self.shininess, self.specular_f0, self.min_light_distance, add_to,
             )
             if fused is not None:
                 return fused
@@ -526,10 +538,9 @@ class BrightnessPeak(RandomTransform):
             shaded = shading.physical_reflections(
                 points, normals, rho, position, colour, intensity, self.shininess, self.specular_f0, self.min_light_distance,
             )
-        if small == (h, w):
-            return shaded
-        valid_full = torch.isfinite(metric_depth) & (metric_depth > 0)
-        return shading.upsample(shaded, (h, w)) * valid_full
+        if small != (h, w):
+            shaded = shading.upsample(shaded, (h, w)) * (torch.isfinite(metric_depth) & (metric_depth > 0))
+        return shaded if add_to is None else add_to + shaded
 
     def _fused_shading_applies(self, image, metric_depth) -> bool:
         """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact

@@ -209,7 +209,7 @@ def _copy_rows(source, target):
 
 @jit(error_model="numpy")
 def upsample_masked_(shaded, depth, out, columns):
-    """``out`` (H, W, 3), channels last, = ``shaded`` (3, h, w) upsampled bilinearly
+    """``out`` (H, W, 3), channels last, plus ``shaded`` (3, h, w) upsampled bilinearly
     (``align_corners=False``), 0 where ``depth`` (H, W) is invalid; ``columns`` (2, 3, W)
     scratch: the two source rows interpolated along x."""
     _, h, w = shaded.shape
@@ -247,9 +247,9 @@ def upsample_masked_(shaded, depth, out, columns):
             red = (one - wy) * top_r[x] + wy * bottom_r[x]
             green = (one - wy) * top_g[x] + wy * bottom_g[x]
             blue = (one - wy) * top_b[x] + wy * bottom_b[x]
-            target[3 * x] = red if keep else zero
-            target[3 * x + 1] = green if keep else zero
-            target[3 * x + 2] = blue if keep else zero
+            target[3 * x] += red if keep else zero
+            target[3 * x + 1] += green if keep else zero
+            target[3 * x + 2] += blue if keep else zero
 
 
 @jit(error_model="numpy")
@@ -257,8 +257,8 @@ def reflections_kernel(image, depth, rows, cols, k, gamma, position, rgb, intens
     """The module's chain for a batch: ``image`` (B, 3, H, W), ``depth`` (B, H, W) metric,
     ``rows`` (h,) and ``cols`` (w,) int64 nearest-pixel indices, ``k`` (B, 5) shading-grid
     intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,), ``position`` and ``rgb`` (B, N, 3),
-    ``intensity`` (B, N); writes ``out`` (B, H, W, 3), channels last (the layout of the
-    placed lights it is added to)."""
+    ``intensity`` (B, N); adds the reflections to ``out`` (B, H, W, 3), channels last (the
+    layout of the placed lights they are added to)."""
     batch, channels, height, width = image.shape
     h, w = rows.size, cols.size
     plane = np.empty((3, h, w), np.float32)
@@ -288,7 +288,7 @@ def nearest_index(size: int, new_size: int) -> torch.Tensor:
 def fused_reflections(
     image: torch.Tensor, metric_depth: torch.Tensor, intrinsics: torch.Tensor, size, gamma: torch.Tensor,
     light_position: torch.Tensor, light_rgb: torch.Tensor, light_intensity: torch.Tensor,
-    shininess: float, specular_f0: float, min_distance: float,
+    shininess: float, specular_f0: float, min_distance: float, add_to: torch.Tensor | None = None,
 ) -> torch.Tensor | None:
     """:func:`reflections_kernel` on CPU float32 tensors; None if the kernel failed.
 
@@ -296,11 +296,15 @@ def fused_reflections(
     in pixels of the ``size`` = (h, w) shading grid, ``gamma`` (B,) the compositing gamma,
     ``light_position`` (B, N, 3) metres, ``light_rgb`` (B, N, 3), ``light_intensity`` (B, N)
     white level x m^2 (0: no light). Returns (B, 3, H, W) linear radiance in
-    ``torch.channels_last`` memory format (the placed lights' format, so adding the two is one
-    contiguous pass).
+    ``torch.channels_last`` memory format (the placed lights' format). ``add_to``: a float32
+    (B, 3, H, W) ``torch.channels_last`` tensor the reflections are added to in place (the
+    placed lights: no separate sum) and which is returned. A kernel fails (None) as it compiles
+    or allocates its buffers, before any write: ``add_to`` is then unchanged.
     """
     height, width = image.shape[-2:]
-    out = torch.empty_like(image, memory_format=torch.channels_last)
+    out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
+    if not out.is_contiguous(memory_format=torch.channels_last) or out.shape != image.shape:
+        raise ValueError(f"add_to: expected a channels_last tensor of shape {tuple(image.shape)}")
 
     def array(t):
         return t.float().contiguous().numpy()
