@@ -151,7 +151,7 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
     ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (3, width) float32 and ``index`` (2, width) int64 are work buffers.
+    ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers.
 
     * Below ``exact_below``, exact inversion ``X = min{k : F(k; lam) > u}``: the code table's
       cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
@@ -159,11 +159,11 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
       bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
       are finished exactly by :func:`poisson_finish`.
-    * At and above it, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised over the row
-      (where any element is that bright) and blended in.
+    * At and above it, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``: vectorised over the row and
+      blended in where a quarter of it or more is that bright, else over the gathered elements.
     """
-    lam, z, scratch = work[0], work[1], work[2]
-    cell, pending = index[0], index[1]
+    lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
+    cell, pending, bright = index[0], index[1], index[2]
     rows = code.size // CODE_U_BINS
     top = np.float32(rows - 2)  # bright elements look up a valid cell too, then are overwritten
     n_dark = 0
@@ -180,11 +180,23 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
             cell[x] = -1 - c  # the lower bracket, read where the cell is ambiguous
             pending[n_pending] = x
             n_pending += np.int64((c < 0) & (lam[x] < exact_below))
-    if n_dark < value.size:  # over the whole row, vectorised, then blended in
+    n_bright = value.size - n_dark
+    if 4 * n_bright >= value.size:  # many: over the whole row, vectorised, then blended in
         normal_quantile_(u, scratch, z)
         for x in range(value.size):
             gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
             value[x] = value[x] if lam[x] < exact_below else gaussian
+    elif n_bright:  # a few (a night's lights): gathered
+        n = 0
+        for x in range(value.size):
+            bright[n] = x
+            n += np.int64(lam[x] >= exact_below)
+        for i in range(n):
+            gathered[i] = u[bright[i]]
+        normal_quantile_(gathered[:n], scratch[:n], z[:n])
+        for i in range(n):
+            x = bright[i]
+            value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
     stride = np.uint64(columns)
     n_finish = 0
     for i in range(n_pending):  # the ambiguous cells, by the same branch-free search
@@ -233,8 +245,8 @@ def noise_chain(
     z = np.empty(width, np.float32)
     scratch = np.empty(width, np.float32)
     scratch_2 = np.empty(width, np.float32)
-    work = np.empty((3, width), np.float32)
-    index = np.empty((2, width), np.int64)
+    work = np.empty((4, width), np.float32)
+    index = np.empty((3, width), np.int64)
     columns = cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     offsets = np.empty(channels * height, np.float32)
