@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, DayToNight, DayToNightParams, ImagingNoise, ImagingNoiseParams, sample_seed
-from daynight_aug._checks import RESAMPLING_TOLERANCE, check_image
+from daynight_aug._checks import FINITE, HOST_CHECK_MAX, RESAMPLING_TOLERANCE, UNIT, Interval, check_image, check_values
 from daynight_aug.transforms import BrightnessPeakParams
 from synthetic import blob_bank
 from test_rerender import scene
@@ -360,3 +360,28 @@ def test_light_source_ops_refuse_nan_and_negative_parameters(call, message):
 
     with pytest.raises(ValueError, match=message):
         call(flare)
+
+
+# -- record checks on the host ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("interval", [Interval(0.0, 0.1), Interval(0.1, 1.0, open_low=True), Interval(-1.0, 0.3, open_high=True), FINITE])
+def test_host_check_of_small_cpu_tensors_agrees_with_torch_ops(interval, dtype):
+    """``Interval.holds_all`` (Python numbers) decides as ``holds`` (torch ops) does, bounds that
+    float32 rounds (0.1, 0.3) included, and NaN, Inf and the bounds themselves."""
+    values = [0.0, 0.1, 0.3, 1.0, -1.0, 0.05, math.nan, math.inf, -math.inf, float(np.nextafter(np.float32(0.1), 1))]
+    for value in values:
+        t = torch.tensor([0.05, value], dtype=dtype)
+        assert interval.holds_all(t) == bool(interval.holds(t).all()), (interval, value, dtype)
+
+
+def test_check_values_names_the_first_bad_field_on_cpu_and_large_tensors():
+    """The host path (small CPU tensors) and the torch path (a large tensor) raise the same error
+    for the same bad value, and pass good values without raising."""
+    good, large = torch.tensor([0.5, 1.0]), torch.rand(HOST_CHECK_MAX + 1, generator=gen(0))
+    check_values({"a": (good, UNIT), "b": (large, UNIT)})
+    for name, bad in (("a", torch.tensor([0.5, 1.5])), ("b", torch.cat([large[:-1], torch.tensor([1.5])]))):
+        checks = {"a": (good, UNIT), "b": (large, UNIT), name: (bad, UNIT)}
+        with pytest.raises(ValueError, match=rf"^{name}: expected finite values in \[0, 1\], got 1.5 at index \[{bad.numel() - 1}\]$"):
+            check_values(checks)

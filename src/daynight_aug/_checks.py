@@ -7,6 +7,7 @@ without reading the source.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 import operator
@@ -226,6 +227,25 @@ class Interval:
             inside &= values < self.high if self.open_high else values <= self.high
         return inside
 
+    def holds_all(self, values: torch.Tensor) -> bool:
+        """Whether every element of a CPU float32, float64, int64 or bool tensor lies inside,
+        compared on the host as Python numbers (no torch op): float32 values against the bounds
+        rounded to float32, as :meth:`holds` compares them."""
+        numbers = values.reshape(-1).tolist()
+        if not numbers:
+            return True
+        if not all(map(math.isfinite, numbers)):
+            return False
+        low, high = self._float32_bounds if values.dtype == torch.float32 else (self.low, self.high)
+        lo, hi = min(numbers), max(numbers)
+        return (lo > low if self.open_low else lo >= low) and (hi < high if self.open_high else hi <= high)
+
+    @functools.cached_property
+    def _float32_bounds(self) -> tuple[float, float]:
+        """``(low, high)`` rounded to float32, as torch compares a float32 tensor with them."""
+        with np.errstate(over="ignore"):
+            return float(np.float32(self.low)), float(np.float32(self.high))
+
     def __str__(self) -> str:
         left = "(" if self.open_low or self.low == -math.inf else "["
         right = ")" if self.open_high or self.high == math.inf else "]"
@@ -242,19 +262,45 @@ def check_values(checks: Mapping[str, tuple[torch.Tensor, Interval]]) -> None:
     """Raise ``ValueError`` naming the first argument (key of ``checks``, e.g. ``"params.gain"``)
     with a value outside its interval, with the value and its index.
 
-    Meant for parameters and records (``(B,)`` or ``(B, N)`` tensors): one host sync for all.
+    Meant for parameters and records (``(B,)`` or ``(B, N)`` tensors): see :func:`values_hold`
+    (no torch op for small CPU tensors, else one host sync for all).
     """
-    if not checks:
+    if values_hold(checks.values()):
         return
-    flags = [interval.holds(values).all() for values, interval in checks.values()]
-    device = flags[0].device
-    ok = torch.stack([f.to(device) for f in flags]).tolist()
-    for (name, (values, interval)), good in zip(checks.items(), ok):
-        if not good:
-            index = torch.nonzero(~interval.holds(values))[0].tolist()
+    for name, (values, interval) in checks.items():
+        bad = ~interval.holds(values)
+        if bool(bad.any()):
+            index = torch.nonzero(bad)[0].tolist()
             value = values[tuple(index)].item()
             at = f" at index {index}" if index else ""
             raise ValueError(f"{name}: expected finite values in {interval}, got {value:.9g}{at}")
+
+
+# Tensors of at most this many elements on the CPU are checked on the host (Python numbers:
+# about 1 us each, where each of the torch ops of a check costs several).
+HOST_CHECK_MAX = 1024
+_HOST_CHECK_DTYPES = (torch.float32, torch.float64, torch.int64, torch.bool)
+
+
+def values_hold(checks) -> bool:
+    """Whether every ``(values, interval)`` pair of ``checks`` holds (:meth:`Interval.holds`).
+
+    Small CPU tensors (:data:`HOST_CHECK_MAX`) of the usual dtypes are checked as Python
+    numbers (:meth:`Interval.holds_all`); the others by torch ops, one reduction per interval,
+    device and dtype over all its tensors and one host sync for all.
+    """
+    groups: dict[tuple, list[torch.Tensor]] = {}
+    for values, interval in checks:
+        if values.device.type == "cpu" and values.numel() <= HOST_CHECK_MAX and values.dtype in _HOST_CHECK_DTYPES:
+            if not interval.holds_all(values):
+                return False
+        else:
+            groups.setdefault((interval, values.device, values.dtype), []).append(values.reshape(-1))
+    if not groups:
+        return True
+    flags = [interval.holds(torch.cat(parts)).all() for (interval, _, _), parts in groups.items()]
+    device = flags[0].device
+    return bool(torch.stack([f.to(device) for f in flags]).all())
 
 
 def check_parameter(value, name: str, interval: Interval) -> None:

@@ -383,7 +383,8 @@ class BrightnessPeak(RandomTransform):
     def check_params(self, params: BrightnessPeakParams, name: str = "params") -> None:
         """Raise ``TypeError``/``ValueError`` naming ``name.field`` for a record :meth:`apply`
         cannot use (NaN, a negative blur, a light index outside the bank, inconsistent light
-        slots). Cheap: the fields are ``(B,)`` and ``(B, N)`` tensors, checked with one sync."""
+        slots). Cheap: the fields are ``(B,)`` and ``(B, N)`` tensors, checked on the host on CPU
+        and with one sync elsewhere (:func:`~daynight_aug._checks.values_hold`)."""
         if not isinstance(params, BrightnessPeakParams):
             raise TypeError(f"{name}: expected a BrightnessPeakParams record, got {type(params).__name__}")
         b, mask = params.batch_size, params.light_mask
@@ -403,13 +404,7 @@ class BrightnessPeak(RandomTransform):
             "light_xy": FINITE, "light_depth_fraction": UNIT,
             "metric_scale": NON_NEGATIVE, "light_position": FINITE,
         }
-        # one check per interval over its fields at once; the per-field check names a culprit
-        groups: dict[Interval, list[torch.Tensor]] = {}
-        for field, interval in intervals.items():
-            groups.setdefault(interval, []).append(getattr(params, field).reshape(-1))
-        flags = torch.stack([interval.holds(torch.cat(values)).all() for interval, values in groups.items()])
-        if not bool(flags.all()):
-            check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
+        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
     def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
