@@ -109,6 +109,12 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
     ``max_sigma`` to make the result independent of the batch. ``sigma`` is finite and > 0.
     """
     check_parameter(sigma, "sigma", POSITIVE)
+    return _blur_light_source(light, sigma, max_sigma)
+
+
+def _blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None) -> torch.Tensor:
+    """:func:`blur_light_source` without the check of ``sigma``, for callers whose sigma is
+    already checked (BrightnessPeak's, from a checked record)."""
     sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
     size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
     if size < 3:

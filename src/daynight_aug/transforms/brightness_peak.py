@@ -6,6 +6,7 @@ import dataclasses
 import inspect
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -344,8 +345,7 @@ class BrightnessPeak(RandomTransform):
             return draw_uniform(bounds, shape, generator)
 
         scale, intensity = log_uniform(self.scale_range, b, generator), log_uniform(self.intensity_range, b, generator)
-        count = torch.clamp(torch.floor(intensity / scale + 0.5), min=1).long()  # paper Eq. 3
-        slots = torch.arange(self.max_lights)
+        count = light_counts(intensity, scale)
         light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))
         cct = _sample_cct(b, generator)
         tinted = torch.rand(b, generator=generator) < self.cct_probability
@@ -354,7 +354,7 @@ class BrightnessPeak(RandomTransform):
         background = uniform(self.background_darken_range)
         exposure_target = uniform(self.exposure_target_range)
         n = int(count.max())
-        mask = slots[None, :n] < count[:, None]
+        mask = torch.from_numpy(np.arange(n) < count[:, None])
         return BrightnessPeakParams(
             scale=scale,
             intensity=intensity,
@@ -425,7 +425,7 @@ class BrightnessPeak(RandomTransform):
                 lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
         largest = max(self.blur_range[1], float(params.blur_sigma.max()))  # batch-independent kernel
-        return fn.blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)
+        return fn._blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)  # sigma checked with params
 
     def _apply(
         self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
@@ -668,14 +668,21 @@ class BrightnessPeak(RandomTransform):
 
 _CCT_PROBS = torch.tensor([p for p, _ in LIGHT_TYPES])
 _CCT_PROBS = _CCT_PROBS / _CCT_PROBS.sum()
-_CCT_BOUNDS = torch.tensor([r for _, r in LIGHT_TYPES])
+_CCT_LOW, _CCT_HIGH = torch.tensor([r for _, r in LIGHT_TYPES]).unbind(1)
+_CCT_WIDTH = _CCT_HIGH - _CCT_LOW
 
 
 def _sample_cct(batch: int, generator) -> torch.Tensor:
     """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
     kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
-    bounds = _CCT_BOUNDS[kind]
-    return bounds[:, 0] + (bounds[:, 1] - bounds[:, 0]) * torch.rand(batch, generator=generator)
+    return _CCT_LOW[kind] + _CCT_WIDTH[kind] * torch.rand(batch, generator=generator)
+
+
+def light_counts(intensity: torch.Tensor, scale: torch.Tensor) -> np.ndarray:
+    """``N_F = max(round(F / s_F), 1)`` (paper Eq. 3) of CPU float32 ``(B,)`` draws, as int64
+    ``(B,)``: float32 arithmetic (numpy's, as torch's: IEEE), half-way cases rounded up."""
+    ratio = intensity.numpy() / scale.numpy()
+    return np.maximum(np.floor(ratio + np.float32(0.5)), 1).astype(np.int64)
 
 
 def light_colour(lights: torch.Tensor) -> torch.Tensor:
