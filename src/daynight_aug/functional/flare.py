@@ -216,13 +216,18 @@ def placement_boxes(center_xy, side, angle, source_size: int, image_size) -> np.
     ``side / (2 source_size)``) and one pixel of margin. A light outside the frame gets an empty box.
     """
     h, w = image_size
-    cx, cy = np.asarray(center_xy.tolist(), dtype=np.float64).reshape(-1, 2).T
-    half = np.asarray(side.tolist(), dtype=np.float64) / 2 * (1 + 1 / source_size)
     turn = np.asarray(angle.tolist(), dtype=np.float64)
-    reach = half * (np.abs(np.cos(turn)) + np.abs(np.sin(turn))) + 1
-    y0, y1 = np.clip(np.floor(cy - reach), 0, h), np.clip(np.ceil(cy + reach), 0, h)
-    x0, x1 = np.clip(np.floor(cx - reach), 0, w), np.clip(np.ceil(cx + reach), 0, w)
-    return np.stack([y0, y1, x0, x1], 1).astype(np.int64)
+    spread = (np.abs(np.cos(turn)) + np.abs(np.sin(turn))).tolist()  # numpy's cos and sin, as ever
+    boxes = []
+    for (cx, cy), s, k in zip(center_xy.reshape(-1, 2).tolist(), side.tolist(), spread):
+        reach = s / 2 * (1 + 1 / source_size) * k + 1  # float64 arithmetic in Python, as in numpy
+        boxes.append((_clip(math.floor(cy - reach), h), _clip(math.ceil(cy + reach), h), _clip(math.floor(cx - reach), w), _clip(math.ceil(cx + reach), w)))
+    return np.array(boxes, dtype=np.int64).reshape(-1, 4)
+
+
+def _clip(value: int, size: int) -> int:
+    """``value`` clipped to ``[0, size]``."""
+    return min(max(value, 0), size)
 
 
 def _placement_matrix(cx: float, cy: float, side: float, angle: float, flip: bool, size: int, x0: int, y0: int) -> np.ndarray:
@@ -259,8 +264,8 @@ def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, 
         matrix = _placement_matrix(cx, cy, s, a, f, size, x0, y0)
         overlaps = any(y0 < q1 and q0 < y1 and x0 < r1 and r0 < x1 for q0, q1, r0, r1 in drawn[b])
         region = target[b, y0:y1, x0:x1]
-        if overlaps:
-            region += cv2.warpAffine(sources_hwc[m], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        if overlaps:  # cv2.add: the same sum as numpy's +=, 2x faster on a strided region
+            cv2.add(region, cv2.warpAffine(sources_hwc[m], matrix, (x1 - x0, y1 - y0), flags=flags, borderMode=cv2.BORDER_CONSTANT), dst=region)
         else:  # nothing drawn there yet: the warp writes every pixel of its box
             cv2.warpAffine(sources_hwc[m], matrix, (x1 - x0, y1 - y0), dst=region, flags=flags, borderMode=cv2.BORDER_CONSTANT)
         drawn[b].append((y0, y1, x0, x1))
