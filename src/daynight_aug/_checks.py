@@ -231,7 +231,7 @@ class Interval:
         """Whether every element of a CPU float32, float64, int64 or bool tensor lies inside,
         compared on the host as Python numbers (no torch op): float32 values against the bounds
         rounded to float32, as :meth:`holds` compares them."""
-        numbers = values.reshape(-1).tolist()
+        numbers = (values if values.ndim == 1 else values.reshape(-1)).tolist()
         if not numbers:
             return True
         if not all(map(math.isfinite, numbers)):

@@ -116,7 +116,7 @@ def _blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = Non
     """:func:`blur_light_source` without the check of ``sigma``, for callers whose sigma is
     already checked (BrightnessPeak's, from a checked record)."""
     sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
-    size = 2 * int(np.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma)))) + 1
+    size = 2 * math.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma))) + 1
     if size < 3:
         return light
     if cpu_kernels(light) is not None and light.shape[1] <= 4:  # OpenCV filters up to 4 channels
@@ -127,11 +127,20 @@ def _blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = Non
 def gaussian_taps(sigma: float, size: int) -> np.ndarray:
     """The normalised 1-D Gaussian of ``sigma`` px over ``size`` taps (kornia's kernel), float32,
     with the taps below :data:`BLUR_TAP_FLOOR` dropped from both ends (never the centre)."""
-    x = np.arange(size, dtype=np.float64) - size // 2
-    taps = np.exp(-(x**2) / (2 * sigma**2))
+    taps = np.exp(_negative_squares(size) / (2 * sigma**2))
     taps /= taps.sum()
     keep = int(np.count_nonzero(taps[size // 2 :] >= BLUR_TAP_FLOOR))
     return taps[size // 2 - keep + 1 : size // 2 + keep].astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def _negative_squares(size: int) -> np.ndarray:
+    """``-(x ** 2)`` of the tap offsets ``x`` (float64, ``-(size // 2)`` to ``size // 2``) of
+    :func:`gaussian_taps`, computed once per kernel size (read-only)."""
+    x = np.arange(size, dtype=np.float64) - size // 2
+    squares = -(x**2)
+    squares.flags.writeable = False
+    return squares
 
 
 def _blur_separable_cv2(light: torch.Tensor, sigma: list[float], size: int) -> torch.Tensor:

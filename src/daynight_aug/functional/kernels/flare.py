@@ -212,6 +212,8 @@ def encode_(light, out, exponent):
 
 def per_sample_array(value, batch: int) -> np.ndarray | None:
     """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
+    if isinstance(value, (int, float)):
+        return np.full(batch, value, np.float32)
     t = torch.as_tensor(value, dtype=torch.float32)
     if t.ndim == 0:
         t = t.expand(batch)
@@ -263,9 +265,8 @@ def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=No
     target = channels_last(out)
     for i, source in enumerate(sources):
         tinted = not np.isnan(tint[i, 0])
-        luma, bright, c, s = (float(f[i]) for f in factors)
-        if not run(prepare_light_, source.contiguous().numpy(), target[i], np.float32(luma), np.float32(bright),
-                   np.float32(c), np.float32(s), tinted, tint[i]):
+        luma, bright, c, s = (f[i] for f in factors)  # float32 scalars
+        if not run(prepare_light_, source.contiguous().numpy(), target[i], luma, bright, c, s, tinted, tint[i]):
             return None
     return out
 
