@@ -410,7 +410,7 @@ class BrightnessPeak(RandomTransform):
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
         copies = [self._working_copy(i, device) for i in params.light_index.tolist()]
         mean_luma = torch.stack([luma for _, luma in copies])
-        tinted = bool(params.tinted.any())
+        tinted = any(params.tinted.tolist())
         rgb = fn.cct_to_rgb(params.cct).to(device) if tinted else None
         kernel = fn.cpu_kernels(copies[0][0])
         lights = None
@@ -424,7 +424,7 @@ class BrightnessPeak(RandomTransform):
             if tinted:
                 lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
-        largest = max(self.blur_range[1], float(params.blur_sigma.max()))  # batch-independent kernel
+        largest = max(self.blur_range[1], *params.blur_sigma.tolist())  # batch-independent kernel
         return fn._blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)  # sigma checked with params
 
     def _apply(
@@ -465,7 +465,7 @@ class BrightnessPeak(RandomTransform):
     def _composite(self, image, light_sum, params) -> torch.Tensor:
         """Paper Eq. 4 with the roll-off and, where a sample's target is below 1, auto-exposure."""
         exposure = None
-        if bool((params.exposure_target < 1).any()):
+        if any(target < 1 for target in params.exposure_target.tolist()):
             exposure = fn.auto_exposure(image, light_sum, params.darken, params.gamma, params.exposure_target)
         return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff, exposure)
 

@@ -233,7 +233,7 @@ def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> 
     d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
     if d is None or g is None or e is None:
         return None
-    inv_g = (1.0 / torch.from_numpy(g)).numpy()  # as the torch path rounds it
+    inv_g = np.float32(1.0) / g  # float32 division: as the torch path rounds it (IEEE), without two torch ops
     image = image.contiguous()
     out = torch.empty_like(image)
     done = run(composite_, image.numpy(), channels_last(light_sum), out.numpy(), d, g, inv_g, e, bool(rolloff))
@@ -278,7 +278,7 @@ def encode(light, gamma) -> torch.Tensor | None:
     g = per_sample_array(gamma, b)
     if g is None:
         return None
-    exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
+    exponent = g / np.float32(BANK_GAMMA)  # float32 division: as the torch path rounds it (IEEE)
     if not light.is_contiguous(memory_format=torch.channels_last):
         light = light.contiguous()
     out = torch.empty_like(light)  # the same layout: the kernel works on the flat storage
