@@ -225,3 +225,37 @@ def test_the_switch_and_other_devices_and_dtypes_take_the_torch_path(monkeypatch
     monkeypatch.delenv(kernels.ENV_SWITCH)
     monkeypatch.setattr(kernels, "numba", None)
     assert fn.cpu_kernels(x) is None
+
+
+# aten ops that do no work: views, allocations, and conversions that return their input
+_NO_WORK = {
+    "aten::alias", "aten::as_strided", "aten::detach", "aten::detach_", "aten::empty", "aten::empty_like",
+    "aten::expand", "aten::lift_fresh", "aten::permute", "aten::reshape", "aten::resolve_conj", "aten::resolve_neg",
+    "aten::select", "aten::slice", "aten::squeeze", "aten::transpose", "aten::unbind", "aten::unsqueeze", "aten::view",
+}
+
+
+def working_ops(call) -> list[str]:
+    """The top-level aten ops of ``call()`` that do work (a ``to``/``contiguous`` that returns its
+    input is none), from ``torch.profiler``."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        call()
+    events = [e for e in prof.events() if e.name.startswith("aten::")]
+    ids = {id(e) for e in events}
+    top = [e for e in events if e.cpu_parent is None or id(e.cpu_parent) not in ids]
+    no_op = {"aten::to", "aten::contiguous", "aten::clone"}
+    return [e.name for e in top if e.name not in _NO_WORK and not (e.name in no_op and not e.cpu_children)]
+
+
+def test_a_brightness_peak_call_on_cpu_issues_few_torch_ops():
+    """Issue 9: the per-call glue of BrightnessPeak on the CPU path (sampling, record checks,
+    kernel wrappers) stays small: the sampled record is checked on the host, the light counts,
+    flags and per-light values are not tiny torch ops. 113 working ops before the trim, 46-59
+    after (19 of them are the generator draws, which must not change)."""
+    bp = BrightnessPeak(blob_bank())
+    image, g = torch.rand(3, 24, 80, generator=gen(0)), gen(1)
+    bp(image, generator=g)
+    ops = working_ops(lambda: bp(image, generator=g))
+    assert len(ops) <= 75, sorted(ops)
