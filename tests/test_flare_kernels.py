@@ -254,6 +254,8 @@ def test_a_brightness_peak_call_on_cpu_issues_few_torch_ops():
     kernel wrappers) stays small: the sampled record is checked on the host, the light counts,
     flags and per-light values are not tiny torch ops. 113 working ops before the trim, 46-59
     after (19 of them are the generator draws, which must not change)."""
+    if not kernels.enabled():
+        pytest.skip("the CPU kernels are switched off: the torch path runs")
     bp = BrightnessPeak(blob_bank())
     image, g = torch.rand(3, 24, 80, generator=gen(0)), gen(1)
     bp(image, generator=g)
