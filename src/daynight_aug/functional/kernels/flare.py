@@ -212,6 +212,8 @@ def encode_(light, out, exponent):
 
 def per_sample_array(value, batch: int) -> np.ndarray | None:
     """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
+    if isinstance(value, (int, float)):
+        return np.full(batch, value, np.float32)
     t = torch.as_tensor(value, dtype=torch.float32)
     if t.ndim == 0:
         t = t.expand(batch)
@@ -231,7 +233,7 @@ def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> 
     d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
     if d is None or g is None or e is None:
         return None
-    inv_g = (1.0 / torch.from_numpy(g)).numpy()  # as the torch path rounds it
+    inv_g = np.float32(1.0) / g  # float32 division: as the torch path rounds it (IEEE), without two torch ops
     image = image.contiguous()
     out = torch.empty_like(image)
     done = run(composite_, image.numpy(), channels_last(light_sum), out.numpy(), d, g, inv_g, e, bool(rolloff))
@@ -263,9 +265,8 @@ def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=No
     target = channels_last(out)
     for i, source in enumerate(sources):
         tinted = not np.isnan(tint[i, 0])
-        luma, bright, c, s = (float(f[i]) for f in factors)
-        if not run(prepare_light_, source.contiguous().numpy(), target[i], np.float32(luma), np.float32(bright),
-                   np.float32(c), np.float32(s), tinted, tint[i]):
+        luma, bright, c, s = (f[i] for f in factors)  # float32 scalars
+        if not run(prepare_light_, source.contiguous().numpy(), target[i], luma, bright, c, s, tinted, tint[i]):
             return None
     return out
 
@@ -277,7 +278,7 @@ def encode(light, gamma) -> torch.Tensor | None:
     g = per_sample_array(gamma, b)
     if g is None:
         return None
-    exponent = (torch.from_numpy(g) / BANK_GAMMA).numpy()  # as the torch path rounds it
+    exponent = g / np.float32(BANK_GAMMA)  # float32 division: as the torch path rounds it (IEEE)
     if not light.is_contiguous(memory_format=torch.channels_last):
         light = light.contiguous()
     out = torch.empty_like(light)  # the same layout: the kernel works on the flat storage
