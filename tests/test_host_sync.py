@@ -13,9 +13,11 @@ import dataclasses
 import pytest
 import torch
 
-from daynight_aug import ImagingNoise
+from daynight_aug import BrightnessPeak, BrightnessPeakParams, DayToNight, ImagingNoise
 from daynight_aug._checks import check_image, require
 from daynight_aug.functional import geometry, kernels
+from daynight_aug.pipeline import NIGHT_EXPOSURE
+from synthetic import blob_bank
 
 
 @pytest.fixture
@@ -71,3 +73,32 @@ def test_the_re_rendering_geometry_runs_without_reading_the_device(torch_path):
     assert geometry.light_positions(xy, z, k).shape == (2, 3, 3)
     assert geometry.light_depth_limit(xy, depth, 60.0).shape == (2, 3)
     assert geometry.depth_to_normals_and_mask(depth, k)[0].shape == (2, 3, 32, 64)
+
+
+@pytest.mark.parametrize(
+    "options", [{}, {"lighting": "paper"}, {"cct_probability": 1.0}, {"exposure_target_range": NIGHT_EXPOSURE}],
+)
+def test_brightness_peak_without_depth_runs_without_reading_the_device(options, torch_path):
+    # the light indices, flags and light slots are read from the record as sampled (the CPU)
+    out = BrightnessPeak(blob_bank(), **options)(meta_image(), generator=torch.Generator().manual_seed(0))
+    assert out.device.type == "meta" and out.shape == (2, 3, 24, 40)
+
+
+@pytest.mark.parametrize("probabilities", [(1.0, 1.0), (0.5, 0.5)])
+def test_day_to_night_without_depth_runs_without_reading_the_device(probabilities, torch_path):
+    pipeline = DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), *probabilities, seed=0)
+    assert pipeline(meta_image(), generator=torch.Generator().manual_seed(0)).device.type == "meta"
+
+
+def test_with_depth_the_only_read_is_whether_the_record_is_resolved(torch_path, monkeypatch):
+    """Re-rendering from depth on a device: resolve keeps the sampled fields on the CPU, and the
+    one host read left per call is ``params.resolved`` (``apply`` resolves a record that is not)."""
+    bp = BrightnessPeak(blob_bank())
+    depth, k = torch.empty(2, 1, 24, 40, device="meta"), torch.empty(2, 3, 3, device="meta")
+    params = bp.resolve(bp.sample_params(2, torch.Generator().manual_seed(0)), meta_image(), depth=depth, intrinsics=k)
+    assert params.light_index.device.type == "cpu" and params.metric_scale.device.type == "meta"
+    with pytest.raises((RuntimeError, NotImplementedError)):
+        bp(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k)
+    monkeypatch.setattr(BrightnessPeakParams, "resolved", property(lambda self: True))
+    out = bp(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k)
+    assert out.device.type == "meta" and out.shape == (2, 3, 24, 40)

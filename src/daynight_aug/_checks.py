@@ -285,12 +285,22 @@ def check_values(checks: Mapping[str, tuple[torch.Tensor, Interval]]) -> None:
     """Raise ``ValueError`` naming the first argument (key of ``checks``, e.g. ``"params.gain"``)
     with a value outside its interval, with the value and its index.
 
-    Meant for parameters and records (``(B,)`` or ``(B, N)`` tensors): see :func:`values_hold`
-    (no torch op for small CPU tensors, else one host sync for all).
+    Meant for parameters and records (``(B,)`` or ``(B, N)`` tensors). CPU tensors: see
+    :func:`values_hold` (no torch op for small ones). Tensors on another device (CUDA) are
+    checked there with no host sync (:func:`require`, one assert per interval): a bad value
+    fails at the next synchronisation, naming the fields of its interval.
     """
-    if values_hold(checks.values()):
-        return
+    on_cpu = {name: check for name, check in checks.items() if check[0].device.type == "cpu"}
+    elsewhere: dict[tuple, list] = {}
     for name, (values, interval) in checks.items():
+        if name not in on_cpu:
+            elsewhere.setdefault((interval, values.device, values.dtype), []).append((name, values.reshape(-1)))
+    for (interval, _, _), fields in elsewhere.items():
+        values = torch.cat([v for _, v in fields])
+        require(interval.holds(values).all(), f"{', '.join(n for n, _ in fields)}: expected finite values in {interval}")
+    if values_hold(on_cpu.values()):
+        return
+    for name, (values, interval) in on_cpu.items():
         bad = ~interval.holds(values)
         if bool(bad.any()):
             index = torch.nonzero(bad)[0].tolist()
@@ -310,7 +320,7 @@ def values_hold(checks) -> bool:
 
     Small CPU tensors (:data:`HOST_CHECK_MAX`) of the usual dtypes are checked as Python
     numbers (:meth:`Interval.holds_all`); the others by torch ops, one reduction per interval,
-    device and dtype over all its tensors and one host sync for all.
+    device and dtype over all its tensors and one host read for all (a sync off the CPU).
     """
     groups: dict[tuple, list[torch.Tensor]] = {}
     for values, interval in checks:

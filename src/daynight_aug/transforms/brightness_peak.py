@@ -384,7 +384,7 @@ class BrightnessPeak(RandomTransform):
         """Raise ``TypeError``/``ValueError`` naming ``name.field`` for a record :meth:`apply`
         cannot use (NaN, a negative blur, a light index outside the bank, inconsistent light
         slots). Cheap: the fields are ``(B,)`` and ``(B, N)`` tensors, checked on the host on CPU
-        and with one sync elsewhere (:func:`~daynight_aug._checks.values_hold`)."""
+        and asserted on the device elsewhere (:func:`~daynight_aug._checks.check_values`)."""
         if not isinstance(params, BrightnessPeakParams):
             raise TypeError(f"{name}: expected a BrightnessPeakParams record, got {type(params).__name__}")
         b, mask = params.batch_size, params.light_mask
@@ -406,11 +406,16 @@ class BrightnessPeak(RandomTransform):
         }
         check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
-    def light_sources(self, params: BrightnessPeakParams, device) -> torch.Tensor:
-        """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``."""
-        copies = [self._working_copy(i, device) for i in params.light_index.tolist()]
+    def light_sources(self, params: BrightnessPeakParams, device, host=None) -> torch.Tensor:
+        """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``.
+
+        ``host``: the same record where its values can be read without a device sync (the CPU
+        record a call sampled; default ``params``): it gives the bank items and the flags.
+        """
+        host = params if host is None else host
+        copies = [self._working_copy(i, device) for i in host.light_index.tolist()]
         mean_luma = torch.stack([luma for _, luma in copies])
-        tinted = any(params.tinted.tolist())
+        tinted = any(host.tinted.tolist())
         rgb = fn.cct_to_rgb(params.cct).to(device) if tinted else None
         kernel = fn.cpu_kernels(copies[0][0])
         lights = None
@@ -424,17 +429,23 @@ class BrightnessPeak(RandomTransform):
             if tinted:
                 lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
-        largest = max(self.blur_range[1], *params.blur_sigma.tolist())  # batch-independent kernel
+        largest = max(self.blur_range[1], *host.blur_sigma.tolist())  # batch-independent kernel
         return fn._blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)  # sigma checked with params
+
+    def _apply_validated(self, batched: torch.Tensor, params: BrightnessPeakParams, **aux) -> torch.Tensor:
+        """The base class's, with the record as given (on the CPU where it was sampled) kept
+        for the reads that decide the work: no host sync for them where the image is on CUDA."""
+        return super()._apply_validated(batched, params, host=params, **aux)
 
     def _apply(
         self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
-        camera_height=1.65, flat_ground: bool = False,
+        camera_height=1.65, flat_ground: bool = False, host=None,
     ) -> torch.Tensor:
         b, _, h, w = image.shape
-        lights = self.light_sources(params, image.device)
+        host = params if host is None else host
+        lights = self.light_sources(params, image.device, host)
         encoded = fn.encode_light_source(lights, params.gamma)
-        owner, slot = torch.nonzero(params.light_mask, as_tuple=True)
+        owner, slot = (i.to(image.device) for i in torch.nonzero(host.light_mask, as_tuple=True))
         centres = params.light_xy[owner, slot] * torch.tensor([w, h], dtype=image.dtype, device=image.device)
         light_sum = fn.place_light_sources(
             encoded,
@@ -449,7 +460,7 @@ class BrightnessPeak(RandomTransform):
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
-            return self._composite(image, light_sum, params)
+            return self._composite(image, light_sum, params, host)
         if not params.resolved:
             params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
@@ -458,10 +469,10 @@ class BrightnessPeak(RandomTransform):
         if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
             reflected = self.reflections(image, params, lights, metric, intrinsics)
             darkened = self._darken_background(image, params, metric, measured)
-            return torch.clamp(self._composite(darkened, light_sum, params) + reflected, 0.0, 1.0)
+            return torch.clamp(self._composite(darkened, light_sum, params, host) + reflected, 0.0, 1.0)
         # the placed lights are this call's own tensor: the kernel adds the reflections into it
         lit = self.reflections(image, params, lights, metric, intrinsics, add_to=light_sum)
-        return self._composite(self._darken_background(image, params, metric, measured), lit, params)
+        return self._composite(self._darken_background(image, params, metric, measured), lit, params, host)
 
     def _darken_background(self, image, params, metric_depth, measured: bool) -> torch.Tensor:
         """``image`` times :meth:`_background_factor` where the depth is measured; the image
@@ -471,10 +482,11 @@ class BrightnessPeak(RandomTransform):
         factor = self._background_factor(params, metric_depth)
         return image if factor is None else image * factor
 
-    def _composite(self, image, light_sum, params) -> torch.Tensor:
-        """Paper Eq. 4 with the roll-off and, where a sample's target is below 1, auto-exposure."""
+    def _composite(self, image, light_sum, params, host) -> torch.Tensor:
+        """Paper Eq. 4 with the roll-off and, where a sample's target is below 1, auto-exposure
+        (``host``: see :meth:`light_sources`)."""
         exposure = None
-        if any(target < 1 for target in params.exposure_target.tolist()):
+        if any(target < 1 for target in host.exposure_target.tolist()):
             exposure = fn.auto_exposure(image, light_sum, params.darken, params.gamma, params.exposure_target)
         return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff, exposure)
 
@@ -547,6 +559,7 @@ class BrightnessPeak(RandomTransform):
 
         Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
         is resolved from its own depth only, so a batch gives its samples' records exactly.
+        The resolved fields are on the depth's device, the others where they were.
         """
         batched = image if image.ndim == 4 else image[None]
         scene = self._scene(batched, depth, intrinsics, camera_height, flat_ground)
@@ -554,7 +567,7 @@ class BrightnessPeak(RandomTransform):
             return params
         flat = depth is None
         depth, intrinsics, height = scene
-        params = params.to(depth.device)
+        given, params = params, params.to(depth.device)
         b = depth.shape[0]
         plane = None  # the ground (normal, metres, found) when the scale fit gives it
         if height is None:
@@ -591,7 +604,8 @@ class BrightnessPeak(RandomTransform):
             z = torch.maximum(z, z_min)
         z = torch.where(params.light_mask, torch.minimum(z, z_max), z_max)  # padded slots: any valid depth
         position = geometry.light_positions(pixel_xy, z, intrinsics)
-        return dataclasses.replace(params, metric_scale=scale, scale_fallback=fallback, light_position=position)
+        # the sampled fields stay where they were (the CPU): their reads need no device sync
+        return dataclasses.replace(given, metric_scale=scale, scale_fallback=fallback, light_position=position)
 
     def _ground(self, metric_depth, intrinsics, flat_height=None):
         """Ground plane ``(normal (B, 3), camera height (B,) m, found (B,))`` of metric depth:
