@@ -576,8 +576,9 @@ def test_masked_median_kernel_selects_the_element_nanmedian_selects():
     for dtype in (F64, torch.float32):
         v = values.to(dtype)
         expected = torch.nanmedian(torch.where(mask, v, torch.full_like(v, math.nan)), dim=-1).values
-        got = geometry_kernel.masked_median(v, mask)
-        assert got.dtype == dtype and torch.equal(got.nan_to_num(-9.0), expected.nan_to_num(-9.0))
+        got = torch.empty(6, dtype=dtype)
+        geometry_kernel.masked_median_(v.numpy(), mask.numpy(), got.numpy())
+        assert torch.equal(got.nan_to_num(-9.0), expected.nan_to_num(-9.0))
         assert torch.equal(geometry._masked_median(v, mask).nan_to_num(-9.0), expected.nan_to_num(-9.0))
 
 

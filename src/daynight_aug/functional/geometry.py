@@ -373,13 +373,9 @@ def _masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-sample median of ``values[mask]``: ``(B, M)`` -> ``(B,)``, NaN where mask is empty.
 
     ``torch.nanmedian`` selects an element (the lower of the two middle ones for an even count),
-    so the result of a sample does not depend on the rest of the batch. On CPU a numba
-    selection picks the same element (``kernels.geometry.masked_median``).
+    so the result of a sample does not depend on the rest of the batch. The CPU fit kernel
+    selects the same element (``kernels.geometry.masked_median_``).
     """
-    if kernels.accepts(values, dtypes=(torch.float32, torch.float64)):
-        fused = geometry_kernel.masked_median(values, mask)
-        if fused is not None:
-            return fused
     nan = torch.full((), math.nan, dtype=values.dtype, device=values.device)
     return torch.nanmedian(torch.where(mask, values, nan), dim=-1).values
 

@@ -4,7 +4,7 @@
 row and column (from ``(step - 1) // 2``) the exact normal of the full-resolution map, from the
 pixel and its four immediate neighbours (central differences, one-sided next to invalid pixels
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
-:func:`masked_median` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
+:func:`masked_median_` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
 selection over the masked values of each row: the same element, 2-3x faster.
 :func:`fit_ground` is the rest of ``geometry.ground_plane``'s fit in one call: the sampled
 points, the candidates, the robust start by those medians, and :func:`refine_plane_`
@@ -141,14 +141,6 @@ def masked_median_(values, mask, out):
                 chosen[n] = values[b, i]
                 n += 1
         out[b] = np.nan if n == 0 else _select(chosen, n, (n - 1) // 2)
-
-
-def masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | None:
-    """:func:`masked_median_` on CPU ``values`` (B, M) and bool ``mask`` (B, M): ``(B,)`` in the
-    dtype of ``values``, or None if the kernel failed."""
-    out = torch.empty(values.shape[0], dtype=values.dtype)
-    done = run(masked_median_, values.contiguous().numpy(), mask.contiguous().numpy(), out.numpy())
-    return out if done else None
 
 
 @jit(error_model="numpy")
