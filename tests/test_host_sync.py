@@ -13,7 +13,7 @@ import dataclasses
 import pytest
 import torch
 
-from daynight_aug import BrightnessPeak, BrightnessPeakParams, DayToNight, ImagingNoise
+from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
 from daynight_aug._checks import check_image, require
 from daynight_aug.functional import geometry, kernels
 from daynight_aug.pipeline import NIGHT_EXPOSURE
@@ -90,15 +90,27 @@ def test_day_to_night_without_depth_runs_without_reading_the_device(probabilitie
     assert pipeline(meta_image(), generator=torch.Generator().manual_seed(0)).device.type == "meta"
 
 
-def test_with_depth_the_only_read_is_whether_the_record_is_resolved(torch_path, monkeypatch):
-    """Re-rendering from depth on a device: resolve keeps the sampled fields on the CPU, and the
-    one host read left per call is ``params.resolved`` (``apply`` resolves a record that is not)."""
+def test_brightness_peak_with_depth_runs_without_reading_the_device(torch_path):
+    """Re-rendering from depth on a device: resolve keeps the sampled fields on the CPU and puts
+    the depth-derived ones on the device, where apply asserts them instead of reading them."""
     bp = BrightnessPeak(blob_bank())
     depth, k = torch.empty(2, 1, 24, 40, device="meta"), torch.empty(2, 3, 3, device="meta")
     params = bp.resolve(bp.sample_params(2, torch.Generator().manual_seed(0)), meta_image(), depth=depth, intrinsics=k)
     assert params.light_index.device.type == "cpu" and params.metric_scale.device.type == "meta"
-    with pytest.raises((RuntimeError, NotImplementedError)):
-        bp(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k)
-    monkeypatch.setattr(BrightnessPeakParams, "resolved", property(lambda self: True))
-    out = bp(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k)
-    assert out.device.type == "meta" and out.shape == (2, 3, 24, 40)
+    for lighting in ("physical", "paper"):
+        out = BrightnessPeak(blob_bank(), lighting=lighting)(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k)
+        assert out.device.type == "meta" and out.shape == (2, 3, 24, 40)
+    pipeline = DayToNight(bp, ImagingNoise(), 1.0, 1.0, seed=0)
+    assert pipeline(meta_image(), generator=torch.Generator().manual_seed(0), depth=depth, intrinsics=k).device.type == "meta"
+
+
+def test_on_the_cpu_apply_still_resolves_an_unresolved_record():
+    bp = BrightnessPeak(blob_bank())
+    image = torch.rand(1, 3, 24, 40, generator=torch.Generator().manual_seed(2))
+    depth = torch.linspace(2.0, 30.0, 24).reshape(1, 1, 24, 1).expand(1, 1, 24, 40).contiguous()
+    k = torch.tensor([[40.0, 0.0, 20.0], [0.0, 40.0, 12.0], [0.0, 0.0, 1.0]])
+    aux = {"depth": depth, "intrinsics": k, "camera_height": None}
+    params = bp.sample_params(1, torch.Generator().manual_seed(4))
+    assert not params.resolved
+    resolved = bp.resolve(params, image, **aux)
+    assert resolved.resolved and torch.equal(bp.apply(image, params, **aux), bp.apply(image, resolved, **aux))

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
 from ..functional import geometry, kernels, shading
@@ -461,7 +461,7 @@ class BrightnessPeak(RandomTransform):
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
             return self._composite(image, light_sum, params, host)
-        if not params.resolved:
+        if _needs_resolving(host):
             params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
         depth, intrinsics, _ = scene
@@ -716,6 +716,18 @@ def _sample_cct(batch: int, generator) -> torch.Tensor:
     """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
     kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
     return _CCT_LOW[kind] + _CCT_WIDTH[kind] * torch.rand(batch, generator=generator)
+
+
+def _needs_resolving(host: BrightnessPeakParams) -> bool:
+    """Whether ``_apply`` must resolve the record from the depth first. Read on the host where
+    the metric scale is on the CPU (a sampled record, or one resolved from CPU depth). Elsewhere
+    it was put there by :meth:`BrightnessPeak.resolve` (or the whole record was moved there),
+    so it is asserted on the device instead of read: a record moved to CUDA unresolved fails
+    there (resolve it first, or pass it on the CPU)."""
+    if host.metric_scale.device.type == "cpu":
+        return not host.resolved
+    require((host.metric_scale > 0).all(), "params: expected a record resolved from the depth (BrightnessPeak.resolve)")
+    return False
 
 
 def light_counts(intensity: torch.Tensor, scale: torch.Tensor) -> np.ndarray:
