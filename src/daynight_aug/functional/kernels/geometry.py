@@ -224,7 +224,9 @@ def refine_plane_(points, normals, usable, start_n, start_h, cos_max, tolerances
 
 
 @jit(error_model="numpy")
-def fit_ground_(depth, k, step, allowed, normals, has_normal, cos_max, tolerances, final, out_n, out_estimate, out_count, out_candidates):
+def fit_ground_(
+    depth, k, step, allowed, normals, has_normal, cos_max, tolerances, final, out_n, out_estimate, out_count, out_candidates,
+):
     """``geometry.ground_plane``'s fit from its sampled normals on: per sample, the points and
     masks of the sampled pixels, the candidates, the robust start (component-wise median normal,
     median height) and :func:`refine_plane_`.
@@ -276,7 +278,8 @@ def fit_ground_(depth, k, step, allowed, normals, has_normal, cos_max, tolerance
         for i in range(m):
             heights[b, i] = -(n0 * points[b, 0, i] + n1 * points[b, 1, i] + n2 * points[b, 2, i])
     masked_median_(heights, candidates, start_h)
-    refine_plane_(points, nrm, usable, start_n, start_h, cos_max, tolerances, final, out_n, np.empty(batch), out_estimate, out_count)
+    out_h = np.empty(batch)  # the refined plane's height: not needed by the caller
+    refine_plane_(points, nrm, usable, start_n, start_h, cos_max, tolerances, final, out_n, out_h, out_estimate, out_count)
 
 
 def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerances, final: float):
@@ -292,6 +295,7 @@ def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float
     done = run(
         fit_ground_, depth[:, 0].contiguous().numpy(), entries, int(step), allowed[:, 0].contiguous().numpy(),
         normals.contiguous().numpy(), has_normal[:, 0].contiguous().numpy(), float(cos_max),
-        np.asarray(tolerances, np.float64), float(final), out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
+        np.asarray(tolerances, np.float64), float(final),
+        out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
     )
     return (out_n, out_estimate, out_count, out_candidates) if done else None

@@ -4,7 +4,8 @@ Per element, in float32 unless stated (the order of :meth:`ImagingNoise._apply`'
 with ``log`` and ``exp`` from :mod:`.fastmath` (vectorised; within 4e-7 of libm):
 gamma ISP in (``R = s_bit I**(1/g_n) / s_n``, as ``exp(log)``), shot noise (exact Poisson by
 inversion below ``exact_below`` electrons, by a smaller code table than the torch path's and a
-short search of the float64 CDF table where it is ambiguous, the same counts; Gaussian above), read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
+short search of the float64 CDF table where it is ambiguous, the same counts; Gaussian above),
+read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
 gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
 stream ``s`` of sample ``b`` (``i`` the flat index within the sample; rows ``c * H + y``).
 """
