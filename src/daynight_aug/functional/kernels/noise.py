@@ -155,7 +155,8 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
     ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers.
 
     * Below ``exact_below``, exact inversion ``X = min{k : F(k; lam) > u}``: the code table's
-      cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
+      cell of ``(lam, u)`` gives ``X`` where it is unambiguous (looked up for the whole row where
+      a quarter of it or more is that dark, else for the gathered elements). In an ambiguous cell
       (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
       bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
@@ -174,13 +175,25 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
         cell[x] = row * CODE_U_BINS + np.int64(u[x] * _CODE_U_BINS)
         n_dark += np.int64(lam[x] < exact_below)
     n_pending = 0
-    if n_dark:
-        for x in range(value.size):  # one load each; no branch: the comparisons are unpredictable
+    if 4 * n_dark >= value.size:  # many: one load each, no branch (the comparisons are unpredictable)
+        for x in range(value.size):
             c = code[cell[x]]
             value[x] = np.float32(c) * k
             cell[x] = -1 - c  # the lower bracket, read where the cell is ambiguous
             pending[n_pending] = x
             n_pending += np.int64((c < 0) & (lam[x] < exact_below))
+    elif n_dark:  # a few (the shadows of a day frame): gathered first
+        n = 0
+        for x in range(value.size):
+            bright[n] = x  # free here: a row this bright takes the whole-row Gaussian below
+            n += np.int64(lam[x] < exact_below)
+        for i in range(n):
+            x = bright[i]
+            c = code[cell[x]]
+            value[x] = np.float32(c) * k
+            cell[x] = -1 - c
+            pending[n_pending] = x
+            n_pending += np.int64(c < 0)
     n_bright = value.size - n_dark
     if 4 * n_bright >= value.size:  # many: over the whole row, vectorised, then blended in
         normal_quantile_(u, scratch, z)
