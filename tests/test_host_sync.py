@@ -42,9 +42,14 @@ def test_a_read_from_the_device_would_fail_this_test():
         bool(meta_image().sum() > 0)
 
 
-def test_image_check_off_the_cpu_asserts_on_the_device_and_clamps():
-    batched, unbatched = check_image(meta_image()[0])
+def test_image_check_off_the_cpu_asserts_on_the_device_and_clamps(monkeypatch):
+    asserted = []
+    monkeypatch.setattr(torch, "_assert_async", lambda condition, message: asserted.append((condition.device.type, message)))
+    image = meta_image()[0]
+    batched, unbatched = check_image(image)
     assert batched.shape == (1, 3, 24, 40) and unbatched
+    assert batched is not image and batched.device.type == "meta"  # the clamped copy
+    assert asserted == [("meta", "daynight_aug: image: expected finite values in [0, 1]")]
     # on the CPU the same values still fail with a ValueError at once
     with pytest.raises(ValueError, match="image: expected values in"):
         check_image(torch.full((3, 4, 4), 2.0))

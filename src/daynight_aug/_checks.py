@@ -290,10 +290,11 @@ def check_values(checks: Mapping[str, tuple[torch.Tensor, Interval]]) -> None:
     checked there with no host sync (:func:`require`, one assert per interval): a bad value
     fails at the next synchronisation, naming the fields of its interval.
     """
-    on_cpu = {name: check for name, check in checks.items() if check[0].device.type == "cpu"}
-    elsewhere: dict[tuple, list] = {}
+    on_cpu, elsewhere = {}, {}
     for name, (values, interval) in checks.items():
-        if name not in on_cpu:
+        if values.device.type == "cpu":
+            on_cpu[name] = (values, interval)
+        else:
             elsewhere.setdefault((interval, values.device, values.dtype), []).append((name, values.reshape(-1)))
     for (interval, _, _), fields in elsewhere.items():
         values = torch.cat([v for _, v in fields])

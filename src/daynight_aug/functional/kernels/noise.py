@@ -146,6 +146,17 @@ def poisson_finish(lam, u, column, cdf, columns):
     return np.float32(k)
 
 
+@jit
+def _indices_(lam, exact_below, dark, out):
+    """``out[:n]`` = the indices ``x`` with ``lam[x] < exact_below`` (``dark``) or ``>=`` (not);
+    returns ``n``. Branch-free compaction."""
+    n = 0
+    for x in range(lam.size):
+        out[n] = x
+        n += np.int64((lam[x] < exact_below) == dark)
+    return n
+
+
 @jit(error_model="numpy")  # lets the division by k vectorise
 def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
@@ -183,10 +194,7 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
             pending[n_pending] = x
             n_pending += np.int64((c < 0) & (lam[x] < exact_below))
     elif n_dark:  # a few (the shadows of a day frame): gathered first
-        n = 0
-        for x in range(value.size):
-            bright[n] = x  # free here: a row this bright takes the whole-row Gaussian below
-            n += np.int64(lam[x] < exact_below)
+        n = _indices_(lam, exact_below, True, bright)  # free here: this row takes the whole-row Gaussian
         for i in range(n):
             x = bright[i]
             c = code[cell[x]]
@@ -201,10 +209,7 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
             gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
             value[x] = value[x] if lam[x] < exact_below else gaussian
     elif n_bright:  # a few (a night's lights): gathered
-        n = 0
-        for x in range(value.size):
-            bright[n] = x
-            n += np.int64(lam[x] >= exact_below)
+        n = _indices_(lam, exact_below, False, bright)
         for i in range(n):
             gathered[i] = u[bright[i]]
         normal_quantile_(gathered[:n], scratch[:n], z[:n])
