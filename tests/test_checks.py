@@ -174,7 +174,7 @@ def test_from_dict_errors_name_the_field():
         DayToNightParams.from_dict(p | {"ing": ing})
     with pytest.raises(ValueError, match="DayToNightParams.bpg.cct: expected a rectangular"):
         DayToNightParams.from_dict(p | {"bpg": p["bpg"] | {"cct": [[1.0], [2.0, 3.0]]}})
-    with pytest.raises(ValueError, match="DayToNightParams.format: expected record format 1 to 3"):
+    with pytest.raises(ValueError, match="DayToNightParams.format: expected record format 1 to 4"):
         DayToNightParams.from_dict(p | {"format": 9})
 
 
@@ -185,7 +185,7 @@ def test_float64_records_replay_bit_exactly_through_json():
     out, p = d(image, key=torch.tensor([[0, 0], [0, 1]]), return_params=True, depth=depth, intrinsics=k)
     assert p.bpg.metric_scale.dtype == torch.float64 and p.bpg.light_position.dtype == torch.float64
     data = json.loads(json.dumps(p.to_dict(), allow_nan=False))
-    assert data["format"] == 3 and data["bpg"]["dtypes"] == {"metric_scale": "float64", "light_position": "float64"}
+    assert data["format"] == 4 and data["bpg"]["dtypes"] == {"metric_scale": "float64", "light_position": "float64"}
     q = DayToNightParams.from_dict(data)
     assert q.bpg.light_position.dtype == torch.float64
     assert torch.equal(d.apply(image, q, depth=depth, intrinsics=k), out)
@@ -196,7 +196,7 @@ def test_format_1_records_still_load():
     old = {k: v for k, v in p.to_dict().items() if k not in ("format", "dtypes")}
     q = BrightnessPeakParams.from_dict(old)
     assert torch.equal(q.scale, p.scale) and q.light_mask.dtype == torch.bool
-    # ImagingNoise records before format 3 seeded other noise: refused (tests/test_kernels.py)
+    # ImagingNoise records before format 4 replay as other noise: refused (tests/test_kernels.py)
     with pytest.raises(ValueError, match="format-1 ImagingNoiseParams record would replay differently"):
         ImagingNoiseParams.from_dict({k: v for k, v in ImagingNoise().sample_params(1).to_dict().items() if k != "format"})
 

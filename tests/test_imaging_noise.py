@@ -5,11 +5,15 @@ import math
 
 import pytest
 import torch
+from scipy import stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daynight_aug import ImagingNoise, ImagingNoiseParams
 from daynight_aug.functional import dark_raw_to_rgb, rgb_to_dark_raw
+
+
+Z = 5.0  # tolerance in standard errors: a correct sampler fails with probability < 1e-6
 
 
 def gen(seed):
@@ -133,6 +137,26 @@ def test_compositions_differ_as_expected():
     assert torch.allclose(electrons, electrons.round(), atol=2e-2)
     assert outs["P+TL"].std() > outs["TL"].std() * 0.99
     assert len({o.std().item() for o in outs.values()}) == 4
+
+
+@pytest.mark.parametrize("noise", ["P+N", "P+TL"])
+@pytest.mark.parametrize("gain", [0.25, 2.0])
+def test_photon_transfer_through_add_noise_has_slope_k_and_the_camera_read_variance(noise, gain):
+    # EMVA 1288 photon transfer on flat raw frames (DN): Var = K mu + sigma_read^2, with the read
+    # variance of the drawn ELD scale (Gaussian: scale^2; Tukey lambda: scale^2 Var_TL(lambda)).
+    t = ImagingNoise(noise=noise, gain_range=(gain, gain), cameras=["SonyA7S2"])
+    p = t.sample_params(1, gen(30))
+    if noise == "P+N":
+        read_variance = p.gaussian_scale.item() ** 2
+    else:
+        read_variance = p.tukey_scale.item() ** 2 * stats.tukeylambda(p.tukey_lambda.item()).var()
+    for level in (4.0, 40.0):  # DN; at K = 0.25 both lie in the exact-Poisson regime
+        x = t.add_noise(torch.full((1, 3, 256, 256), level), p).double().reshape(-1)
+        n, centred = x.numel(), x - x.mean()
+        variance = centred.pow(2).mean().item()
+        se_variance = math.sqrt((centred.pow(4).mean().item() - variance**2) / n)
+        assert abs(x.mean().item() - level) < Z * math.sqrt(variance / n)
+        assert abs(variance - (gain * level + read_variance)) < Z * se_variance
 
 
 def test_row_noise_adds_row_structure():

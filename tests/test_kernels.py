@@ -142,6 +142,24 @@ def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypat
     assert torch.allclose(biased - unbiased, terms["bias_dn"][:, :, None, None].expand_as(raw), atol=1e-4)
 
 
+@pytest.mark.parametrize("channels, pairs", [(3, [(0, 1), (1, 2)]), (4, [(0, 1), (2, 3)])])
+def test_row_noise_is_shared_by_the_channels_of_a_sensor_row_in_both_paths(channels, pairs):
+    raw = torch.zeros(2, channels, 16, 5)
+    terms = dict(read=fn.READ_NONE, row_scale=torch.tensor([1.0, 3.0]), bias_dn=None, quantize=False)
+    seeds = torch.tensor([5, 6])
+    reference = fn.counter_noise(raw, seeds, gain=None, **terms)
+    fused = noise_kernel.fused_noise(
+        raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=None, read_scale=None, tukey_lambda=None,
+        exact_below=fn.EXACT_POISSON_BELOW, **terms,
+    )
+    assert (fused - reference).abs().max() <= 1e-5
+    for a, b in pairs:
+        assert torch.equal(reference[:, a], reference[:, b])
+    if channels == 4:  # the even and the odd sensor rows have offsets of their own
+        assert not torch.equal(reference[:, 0], reference[:, 2])
+    assert torch.equal(reference, reference[..., :1].expand_as(reference))
+
+
 def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
     # means spread over the exact regime (code table; ambiguous cells searched, then finished in float64)
     # and across the threshold into the Gaussian one; the counts must agree exactly
@@ -223,10 +241,11 @@ def test_rng_device_is_deprecated_and_changes_nothing():
     assert "rng_device" not in old.config()
 
 
-def test_records_of_the_torch_stream_format_are_refused():
+def test_records_of_older_noise_formats_are_refused():
+    # format 2 keyed torch generator streams, format 3 one row offset per row and channel
     p = ImagingNoise().sample_params(2, gen(8)).to_dict()
-    assert p["format"] == 3
-    for old in ({**p, "format": 2}, {k: v for k, v in p.items() if k not in ("format", "dtypes")}):
+    assert p["format"] == 4
+    for old in ({**p, "format": 3}, {**p, "format": 2}, {k: v for k, v in p.items() if k not in ("format", "dtypes")}):
         with pytest.raises(ValueError, match=r"ImagingNoiseParams.format: a format-\d ImagingNoiseParams record would replay differently"):
             ImagingNoiseParams.from_dict(old)
     nested = DayToNight(seed=0).sample_params(1, gen(9)).to_dict()

@@ -175,16 +175,30 @@ def test_gaussian_read_noise_moments():
     assert abs(x.var().item() - sigma**2) < Z * sigma**2 * math.sqrt(2 / n)
 
 
-def test_row_noise_is_constant_per_row_with_given_sigma():
+def test_row_noise_is_one_offset_per_sensor_row_with_given_sigma():
+    # an RGB frame: every channel samples the same sensor rows, so they share the offset
     like = torch.zeros(2, 3, 4000, 7)
     scale = torch.tensor([0.5, 2.0])
     rows = F.row_noise(like, scale, gen(10))
     assert rows.shape == like.shape
-    assert torch.equal(rows, rows[..., :1].expand_as(rows))
-    n = 3 * 4000
+    assert torch.equal(rows, rows[:, :1, :, :1].expand_as(rows))
+    n = 4000
     for b in range(2):
-        v = rows[b, :, :, 0].double().var().item()
+        v = rows[b, 0, :, 0].double().var().item()
         assert abs(v - scale[b].item() ** 2) < Z * scale[b].item() ** 2 * math.sqrt(2 / n)
+
+
+def test_row_noise_of_a_packed_mosaic_follows_its_sensor_rows():
+    # packed RGGB (unprocess.mosaic): R and Gr lie on sensor row 2y, Gb and B on 2y + 1
+    n = 20_000
+    rows = F.row_noise(torch.zeros(1, 4, n, 3), 1.0, gen(11))[0, :, :, 0].double()
+    assert torch.equal(rows[0], rows[1]) and torch.equal(rows[2], rows[3])
+    correlation = np.corrcoef(rows[0].numpy(), rows[2].numpy())[0, 1]
+    assert abs(correlation) < Z / math.sqrt(n)  # independent rows: standard error 1 / sqrt(n)
+    index, count = F.sensor_rows(4, 3)
+    assert count == 6 and index.tolist() == [[0, 2, 4], [0, 2, 4], [1, 3, 5], [1, 3, 5]]
+    index, count = F.sensor_rows(3, 2)
+    assert count == 2 and index.tolist() == [[0, 1]] * 3
 
 
 def test_quantize_rounds_to_integer_dn():

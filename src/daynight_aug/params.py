@@ -8,9 +8,11 @@ JSON text) exactly, and the record stores the dtypes the values do not imply.
 
 Record format (the ``"format"`` key of ``to_dict()``):
 
-* 3 (current): as 2. ImagingNoise records: ``noise_seed`` keys counter-based uniforms
-  (``daynight_aug._rng``) instead of torch generator streams, so ``ImagingNoiseParams`` (and
-  records nesting one) refuse formats 1 and 2 (``oldest_format``), which would replay as other noise.
+* 4 (current): as 3. ImagingNoise records: the row noise draws one offset per sensor row
+  (``functional.noise.sensor_rows``) where format 3 drew one per row and channel, so
+  ``ImagingNoiseParams`` (and records nesting one) refuse formats 1 to 3 (``oldest_format``).
+* 3: as 2. ImagingNoise records: ``noise_seed`` keys counter-based uniforms
+  (``daynight_aug._rng``) instead of torch generator streams (formats 1 and 2).
 * 2: the fields, ``"format": 2`` and ``"dtypes"``, a dict giving the dtype name
   (``"float64"``, ...) of each tensor field whose dtype differs from what its values imply
   (bools: bool, ints: int64, floats: float32; an empty tensor always has its dtype stored).
@@ -29,7 +31,7 @@ from typing import ClassVar
 
 import torch
 
-RECORD_FORMAT = 3
+RECORD_FORMAT = 4
 _META_KEYS = ("format", "dtypes")
 _DTYPES = {str(d).removeprefix("torch."): d for d in (
     torch.float16, torch.bfloat16, torch.float32, torch.float64,
@@ -79,7 +81,7 @@ class Params:
 
     @classmethod
     def from_dict(cls, data: dict, name: str | None = None):
-        """Inverse of :meth:`to_dict`; reads formats 1 to 3 (module docstring), from ``oldest_format`` on.
+        """Inverse of :meth:`to_dict`; reads formats 1 to 4 (module docstring), from ``oldest_format`` on.
 
         Errors name the field as ``name.field`` (``name`` defaults to the class name).
         """

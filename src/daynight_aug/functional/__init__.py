@@ -5,7 +5,7 @@ from .color import linear_to_srgb, safe_pow, srgb_to_linear
 from .flare import composite_gamma, place_light_sources
 from .geometry import backproject, depth_to_normals, depth_to_normals_and_mask, ground_scale, light_depth_limit, light_positions
 from .isp import dark_raw_to_rgb, rgb_to_dark_raw, white_level
-from .noise import poisson, quantize, read_noise, row_noise, shot_noise, tukey_lambda_quantile
+from .noise import poisson, quantize, read_noise, row_noise, sensor_rows, shot_noise, tukey_lambda_quantile
 from .shading import coarse_material, phong_reflections
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "read_noise",
     "rgb_to_dark_raw",
     "row_noise",
+    "sensor_rows",
     "safe_pow",
     "shading",
     "shot_noise",

@@ -33,6 +33,7 @@ from .color import per_sample
 EXACT_POISSON_BELOW = 64.0
 # Counter streams of one sample's noise (see ``counter_noise``), and the read-noise kinds.
 STREAM_SHOT, STREAM_READ, STREAM_ROW = 0, 1, 2
+PACKED_CHANNELS = 4  # a raw frame of 4 channels is a packed RGGB mosaic (unprocess.mosaic)
 READ_NONE, READ_GAUSSIAN, READ_TUKEY = 0, 1, 2
 # Largest supported ``exact_below``: its tables take 2.2 s to build and 63 MiB per process and
 # device (64: 0.5 s, 11 MiB; they grow as threshold**1.5). Above it the Gaussian regime's only
@@ -337,10 +338,12 @@ def _read_noise(like: torch.Tensor, scale, tukey_lambda, generator: Generators) 
 
 
 def row_noise(like: torch.Tensor, scale, generator: Generators = None) -> torch.Tensor:
-    """Row (banding) noise in DN: one ``N(0, scale)`` offset per row and channel (ELD Eq. 6).
+    """Row (banding) noise in DN: one ``N(0, scale)`` offset per sensor row (ELD Eq. 6).
 
     ``like`` has shape ``(B, C, H, W)`` (or any ``(..., H, W)``); the returned tensor has the same
-    shape, constant along the last dimension. ``scale`` (DN) is finite and >= 0.
+    shape, constant along the last dimension. The offset belongs to the sensor row, so the
+    channels that sample one row share it (:func:`sensor_rows`): every channel of an RGB image,
+    and R with Gr, Gb with B of a 4-channel packed RGGB mosaic. ``scale`` (DN) is finite and >= 0.
     """
     check_tensor(like, "like")
     if like.ndim < 2:
@@ -349,9 +352,27 @@ def row_noise(like: torch.Tensor, scale, generator: Generators = None) -> torch.
     return _row_noise(like, scale, generator)
 
 
+def sensor_rows(channels: int, height: int, device=None) -> tuple[torch.Tensor, int]:
+    """``(index, count)``: the sensor row ``index[c, y]`` (int64 ``(C, H)``) that row ``y`` of
+    channel ``c`` of a raw frame samples, of ``count`` sensor rows.
+
+    A 4-channel frame is an RGGB mosaic packed as ``unprocess.mosaic`` packs it (R and Gr from
+    the even sensor rows, Gb and B from the odd ones): ``index = 2 y + c // 2`` of ``2 H``. Any
+    other frame (an RGB image, a 1-channel mosaic) has all its channels on the same sensor rows:
+    ``index = y`` of ``H``.
+    """
+    y = torch.arange(height, device=device)
+    if channels == PACKED_CHANNELS:
+        return 2 * y + torch.arange(channels, device=device)[:, None] // 2, 2 * height
+    return y.expand(channels, height), height
+
+
 def _row_noise(like: torch.Tensor, scale, generator: Generators) -> torch.Tensor:
-    rows = normal((*like.shape[:-1], 1), generator, like.device, like.dtype)
-    return (rows * per_sample(scale, rows)).expand(like.shape)
+    frame = like.reshape(-1, *like.shape[-3:]) if like.ndim >= 3 else like.reshape(1, 1, *like.shape)
+    index, count = sensor_rows(frame.shape[1], frame.shape[2], like.device)
+    rows = normal((*like.shape[:-3], count), generator, like.device, like.dtype)
+    offsets = rows[..., index].reshape(*like.shape[:-1], 1)
+    return (offsets * per_sample(scale, offsets)).expand(like.shape)
 
 
 def quantize(raw_dn: torch.Tensor) -> torch.Tensor:
@@ -397,7 +418,7 @@ def counter_noise(
     seeds : torch.Tensor
         int64 ``(B,)`` noise seeds; stream :data:`STREAM_SHOT` gives one uniform per element for
         the shot noise, :data:`STREAM_READ` one for the read noise, :data:`STREAM_ROW` one per
-        row ``c * H + y`` for the row noise.
+        sensor row (:func:`sensor_rows`) for the row noise.
     gain : torch.Tensor, optional
         ``K`` in DN per electron ``(B,)``; None: no shot noise.
     read : int
@@ -425,9 +446,10 @@ def counter_noise(
         quantile = _normal_quantile(u) if read == READ_GAUSSIAN else _tukey_lambda_quantile(u, tukey_lambda)
         noisy = noisy + quantile * per_sample(read_scale, raw_dn)
     if row_scale is not None:
-        rows = raw_dn[..., :1]
-        u = counter_uniforms(seeds, STREAM_ROW, rows)
-        noisy = noisy + _normal_quantile(u).mul_(per_sample(row_scale, rows))
+        index, count = sensor_rows(raw_dn.shape[1], raw_dn.shape[2], raw_dn.device)
+        u = counter_uniform(stream_keys(seeds.to(raw_dn.device), STREAM_ROW), count)
+        offsets = _normal_quantile(u).mul_(per_sample(row_scale, u))[:, index]
+        noisy = noisy + offsets[..., None]
     if bias_dn is not None:
         noisy = noisy + (bias_dn.reshape(*bias_dn.shape, 1, 1) if bias_dn.ndim == 2 else bias_dn)
     return torch.round(noisy) if quantize else noisy

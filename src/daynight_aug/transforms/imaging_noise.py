@@ -49,9 +49,10 @@ class ImagingNoiseParams(Params):
     isp: unprocessing.UnprocessParams | None = None
 
     nested = {"isp": unprocessing.UnprocessParams}
-    # Format 3: noise from counter-based uniforms of noise_seed. Older records seeded torch
-    # generator streams; replaying them would give other noise, so they are refused.
-    oldest_format = 3
+    # Format 3: noise from counter-based uniforms of noise_seed (older records seeded torch
+    # generator streams). Format 4: one row-noise offset per sensor row (format 3: per row and
+    # channel). Replaying an older record would give other noise, so it is refused.
+    oldest_format = 4
 
 
 class ImagingNoise(RandomTransform):

@@ -5,8 +5,8 @@ with ``log`` and ``exp`` from :mod:`.fastmath` (vectorised; within 4e-7 of libm)
 gamma ISP in (``R = s_bit I**(1/g_n) / s_n``, as ``exp(log)``), shot noise (exact Poisson by
 inversion below ``exact_below`` electrons, by a smaller code table than the torch path's and a
 short search of the float64 CDF table where it is ambiguous, the same counts; Gaussian above),
-read noise (Gaussian or Tukey lambda), row noise, an additive per-channel bias, rounding,
-gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
+read noise (Gaussian or Tukey lambda), row noise (one offset per sensor row,
+``noise.sensor_rows``), an additive per-channel bias, rounding, gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
 stream ``s`` of sample ``b`` (``i`` the flat index within the sample; rows ``c * H + y``).
 """
 
@@ -20,7 +20,7 @@ import torch
 
 from .. import noise as fn
 from ..noise import (
-    _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM,
+    _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM, PACKED_CHANNELS,
     READ_GAUSSIAN, READ_NONE, READ_TUKEY, STREAM_READ, STREAM_ROW, STREAM_SHOT,
 )
 from . import jit, run
@@ -268,8 +268,9 @@ def noise_chain(
     index = np.empty((3, width), np.int64)
     columns = cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
-    offsets = np.empty(channels * height, np.float32)
-    row_scratch = np.empty(channels * height, np.float32)
+    packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
+    offsets = np.empty(2 * height if packed else height, np.float32)  # one per sensor row
+    row_scratch = np.empty(offsets.size, np.float32)
     for b in range(batch):
         to_raw = white_level / ratio[b]
         to_linear = ratio[b] / white_level
@@ -299,7 +300,7 @@ def noise_chain(
                         tukey_quantile_(u, tukey_lambda[b], scratch, scratch_2, z)
                     for x in range(width):
                         value[x] += z[x] * scale
-                offset = bias_dn[b, c] + offsets[c * height + y]
+                offset = bias_dn[b, c] + offsets[2 * y + c // 2 if packed else y]
                 for x in range(width):
                     value[x] += offset
                 if quantize:
