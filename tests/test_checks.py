@@ -126,10 +126,20 @@ def test_imaging_noise_apply_refuses_bad_record_values(field, value, message):
         t.apply(torch.rand(2, 3, 8, 8), p)
 
 
+@pytest.mark.parametrize("index", [7, -1])
+def test_imaging_noise_with_colour_bias_refuses_a_camera_index_outside_its_table(index):
+    t = ImagingNoise(color_bias=True)
+    p = t.sample_params(2, gen(3))
+    p.camera_index[1] = index
+    with pytest.raises(ValueError, match=r"params.camera_index: expected finite values in \[0, 4\]"):
+        t.apply(torch.rand(2, 3, 8, 8), p)
+
+
 @pytest.mark.parametrize(
     "field, value",
     [("cct", math.nan), ("blur_sigma", -1.0), ("darken", math.nan), ("gamma", math.nan), ("scale", math.nan),
-     ("angle", math.nan), ("light_index", 7)],
+     ("angle", math.nan), ("light_index", 7), ("exposure_target", -1.0), ("exposure_target", 0.0),
+     ("background_darken", 1.5), ("light_intensity", -1.0)],
 )
 def test_brightness_peak_record_errors_name_the_field(field, value):
     d = pipeline()

@@ -210,3 +210,14 @@ def test_bad_configuration_and_params():
     t = ImagingNoise()
     with pytest.raises(ValueError, match="params: expected a record of 3 samples"):
         t.apply(image(b=3), t.sample_params(2))
+
+
+def test_an_input_that_requires_grad_takes_the_torch_path_and_passes_gradients():
+    t = ImagingNoise()
+    x = image()
+    p = t.sample_params(2, gen(31))
+    y = x.clone().requires_grad_(True)
+    out = t.apply(y, p)
+    assert (out.detach() - t.apply(x, p)).abs().max() <= 1e-4  # the torch path: the kernel's night
+    out.sum().backward()
+    assert y.grad is not None and torch.isfinite(y.grad).all() and y.grad.abs().sum() > 0

@@ -5,6 +5,8 @@ import json
 import os
 import sys
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -134,6 +136,18 @@ def test_albumentations_depth_follows_a_flip(A, adapters):
     assert torch.equal(seen[0][0, 0], torch.from_numpy(depth[:, ::-1].copy()))
 
 
+def test_albumentations_warns_of_a_depth_map_geometric_transforms_do_not_move(A, adapters):
+    depth, k = road_depth(wall_left=True)
+    transform = adapters.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None)
+    with pytest.warns(UserWarning, match=r"depth: the depth map is not a mask target.*additional_targets=\{'depth': 'mask'\}"):
+        A.Compose([A.HorizontalFlip(p=1.0), transform], seed=0)(image=day_image(), depth=depth)
+    mask = np.arange(H * W, dtype=np.int32).reshape(H, W)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = A.Compose([transform], additional_targets={"depth": "mask"}, seed=0)(image=day_image(), depth=depth, mask=mask)
+    assert np.array_equal(out["mask"], mask) and np.array_equal(out["depth"], depth)  # passed through
+
+
 def test_albumentations_bad_depth_and_image_fail_early(A, adapters):
     transform = adapters.DayToNight(make_pipeline(), intrinsics=default_intrinsics(H, W)[0])
     with pytest.raises(ValueError, match="depth"):
@@ -238,6 +252,21 @@ def test_torchvision_types_and_dtypes_are_preserved(tv):
     again = adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(4))
     assert torch.equal(again(tv_tensors.Image(image)), out)
     assert transform.last_params is not None and transform.last_params.batch_size == 2
+
+
+def test_torchvision_pil_images_rgb_only(tv):
+    PIL = pytest.importorskip("PIL.Image")
+    v2, tv_tensors, adapter = tv
+    transform = adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(4))
+    rgb = PIL.fromarray(day_image())
+    out = transform(rgb)
+    again = adapter.DayToNight(make_pipeline(), generator=torch.Generator().manual_seed(4))
+    assert isinstance(out, PIL.Image) and out.mode == "RGB" and out.size == rgb.size
+    assert torch.equal(torch.from_numpy(np.array(out)).permute(2, 0, 1), again(uint8_chw()))
+    sixteen_bit = PIL.fromarray(np.full((H, W), 20_000, np.uint16))  # convert("RGB") would clip it to white
+    for image in (sixteen_bit, rgb.convert("RGBA"), rgb.convert("L")):
+        with pytest.raises(ValueError, match=rf"image: expected an RGB PIL image \(mode 'RGB'\), got mode '{image.mode}'"):
+            transform(image)
 
 
 def test_torchvision_depth_is_flipped_with_the_image_and_reaches_the_transform(tv):

@@ -177,3 +177,23 @@ def test_errors():
         d(images(1), key=torch.zeros(1, 3))
     with pytest.raises(ValueError, match="image: expected 3 colour channels"):
         d(torch.rand(1, 4, 8, 8))
+
+
+def test_per_sample_camera_heights_as_a_list_follow_the_samples_a_stage_fires_on():
+    # the stage fires on part of the batch: a list of heights is selected with the samples
+    d = DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), 0.5, 0.0, seed=0)
+    x = images(n=6)
+    keys = [(0, i) for i in range(6)]
+    assert 0 < int(d.sample_params_for_keys(keys).bpg_fired.sum()) < 6
+    heights = [1.2, 1.4, 1.5, 1.6, 1.8, 2.0]
+    as_list = d(x, key=keys, flat_ground=True, camera_height=heights)
+    assert torch.equal(as_list, d(x, key=keys, flat_ground=True, camera_height=torch.tensor(heights, dtype=torch.float64)))
+    with pytest.raises(ValueError, match=r"camera_height: expected a number or 6 per-sample heights in metres, got shape \(4,\)"):
+        d(x, key=keys, flat_ground=True, camera_height=heights[:4])
+
+
+def test_apply_names_a_record_given_as_its_dict():
+    d = pipeline()
+    p = d.sample_params(6, torch.Generator().manual_seed(0))
+    with pytest.raises(TypeError, match=r"params: expected a DayToNightParams record, got dict \(DayToNightParams.from_dict"):
+        d.apply(images(), p.to_dict())

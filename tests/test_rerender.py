@@ -139,3 +139,20 @@ def test_half_resolution_shading_matches_full_resolution():
     assert diff.mean() < 0.005 and torch.quantile(diff, 0.99) < 0.02
     with pytest.raises(ValueError, match="shading_scale"):
         BrightnessPeak(blob_bank(), shading_scale=0.0)
+
+
+def test_flat_ground_takes_the_camera_matrix_in_every_accepted_shape():
+    # (3, 3), (1, 3, 3) and (B, 3, 3) give the same night; a float64 matrix is cast to the image's
+    bp = BrightnessPeak(blob_bank())
+    image, _, k = scene()
+    p = bp.sample_params(2, gen(7))
+    nights = [
+        bp.apply(image, bp.resolve(p, image, flat_ground=True, camera_height=1.65, intrinsics=m), flat_ground=True, camera_height=1.65, intrinsics=m)
+        for m in (k, k[0], k[:1], k.double())
+    ]
+    assert all(torch.equal(n, nights[0]) for n in nights[1:])
+    assert (nights[0] - bp.apply(image, p)).abs().max() > 1e-3  # the ground was lit
+    with pytest.raises(ValueError, match=r"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\), got \(3, 3, 3\)"):
+        bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k[:1].expand(3, 3, 3))
+    with pytest.raises(TypeError, match="intrinsics: expected a floating-point tensor"):
+        bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k.long())

@@ -14,6 +14,7 @@ Seeding scheme (see ``docs/pipeline.md``):
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import torch
 
@@ -225,7 +226,8 @@ class DayToNight:
         """Raise ``TypeError``/``ValueError`` naming the field (e.g. ``params.bpg.cct``) for a
         record this pipeline cannot apply; cheap (the fields are ``(B,)``-sized)."""
         if not isinstance(params, DayToNightParams):
-            raise TypeError(f"{name}: expected a DayToNightParams record, got {type(params).__name__}")
+            hint = " (DayToNightParams.from_dict reads a to_dict() record)" if isinstance(params, dict) else ""
+            raise TypeError(f"{name}: expected a DayToNightParams record, got {type(params).__name__}{hint}")
         for field in ("bpg_fired", "ing_fired"):
             if getattr(params, field).dtype != torch.bool:
                 raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
@@ -243,9 +245,9 @@ class DayToNight:
 
     def _apply_validated(self, batched: torch.Tensor, params: DayToNightParams, aux: dict) -> torch.Tensor:
         """:meth:`apply` on an image checked by ``check_image``; checks the record."""
+        self.check_params(params)
         if params.batch_size != batched.shape[0]:
             raise ValueError(f"params: expected a record of {batched.shape[0]} samples, got {params.batch_size}")
-        self.check_params(params)
         out = batched
         for fired, stage, stage_params, stage_aux in (
             (params.bpg_fired, self.bpg, params.bpg, aux),
@@ -350,8 +352,11 @@ def _keys(key) -> list[tuple[int, int]]:
 
 
 def _select(value, index: torch.Tensor, batch: int):
-    """Rows ``index`` of a per-sample auxiliary input ((B, ...) depth or (B, 3, 3) intrinsics);
-    anything else (a shared (3, 3) matrix, a scalar height, a flag) passes unchanged."""
+    """Rows ``index`` of a per-sample auxiliary input ((B, ...) depth, (B, 3, 3) intrinsics, B
+    heights as a tensor or a sequence of numbers); anything else (a shared (3, 3) matrix, a
+    scalar height, a flag) passes unchanged, for the stage to check."""
+    if isinstance(value, (list, tuple)) and len(value) == batch and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value):
+        value = torch.tensor(value, dtype=torch.float64)
     shared_matrix = isinstance(value, torch.Tensor) and value.shape == (3, 3)
     if isinstance(value, torch.Tensor) and value.ndim >= 1 and value.shape[0] == batch and not shared_matrix:
         return value.index_select(0, index.to(value.device))

@@ -59,6 +59,7 @@ pickles, for DataLoader workers started with ``spawn`` or ``forkserver``.
 from __future__ import annotations
 
 import os
+import warnings
 
 from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, resize_intrinsics
 
@@ -148,7 +149,8 @@ class DayToNight(ImageOnlyTransform):
 
     @property
     def targets(self):
-        return {"image": self.apply, "images": self.apply_to_images}
+        # masks pass through; listing them lets A.Compose register a depth key declared as one
+        return {"image": self.apply, "images": self.apply_to_images, "mask": _unchanged}
 
     # -- parameters ------------------------------------------------------------------------------
 
@@ -168,6 +170,13 @@ class DayToNight(ImageOnlyTransform):
         # Depth and intrinsics are routed from the data at apply time (also when replaying),
         # never stored in the params record.
         aux = {"daynight_depth": kwargs.get(self.depth_key), "daynight_intrinsics": kwargs.get(self.intrinsics_key)}
+        if aux["daynight_depth"] is not None and "mask" not in (self.depth_key, self._additional_targets.get(self.depth_key)):
+            warnings.warn(
+                f"{self.depth_key}: the depth map is not a mask target, so geometric transforms do not "
+                f"move it with the image; declare it: A.Compose([...], additional_targets={{{self.depth_key!r}: 'mask'}})",
+                UserWarning,
+                stacklevel=2,
+            )
         return super().apply_with_params({**params, **aux}, *args, **kwargs)
 
     # -- application -----------------------------------------------------------------------------
@@ -314,6 +323,11 @@ def _image_size(data: dict) -> tuple[int, int]:
 
 
 # -- conversions (numpy HWC at this boundary only) ---------------------------------------------------
+
+
+def _unchanged(data, **params):
+    """A target this transform does not change (masks, a depth map declared as one)."""
+    return data
 
 
 def _image_to_tensor(img, name: str, batched: bool) -> torch.Tensor:

@@ -11,7 +11,8 @@
 >>> night, depth, k = transform(uint8_chw, Depth(depth_1hw), Intrinsics(K, canvas_size=(H, W)))
 
 Inputs: ``tv_tensors.Image``, a plain tensor (by v2's rule, the first plain tensor of a sample
-without an Image) or a PIL image; ``(3, H, W)`` or ``(B, 3, H, W)``; floating point in [0, 1] or
+without an Image) or an RGB PIL image (other modes are refused: converting them would clip 16-bit
+and float modes); ``(3, H, W)`` or ``(B, 3, H, W)``; floating point in [0, 1] or
 any integer dtype (0 black, the dtype's maximum white, as ``v2.ToDtype(..., scale=True)`` scales;
 negative values are refused). The output has the input's type, shape and dtype (integers
 rounded). Every image of one call gets the same record, so sample with one image per call, or a
@@ -301,7 +302,12 @@ class DayToNight(v2.Transform):
         if not _is_image(inpt):
             return inpt  # Depth, Intrinsics, masks, boxes ... pass through
         if isinstance(inpt, PIL.Image.Image):
-            return F.to_pil_image(self.transform(F.pil_to_tensor(inpt.convert("RGB")), params))
+            if inpt.mode != "RGB":  # a conversion would clip 16-bit and float modes, drop alpha
+                raise ValueError(
+                    f"image: expected an RGB PIL image (mode 'RGB'), got mode {inpt.mode!r}; convert it "
+                    "first (image.convert('RGB') for 8-bit modes) or pass a float tensor in [0, 1]"
+                )
+            return F.to_pil_image(self.transform(F.pil_to_tensor(inpt), params))
         image = inpt.as_subclass(torch.Tensor)
         if image.ndim not in (3, 4) or image.shape[-3] != 3:
             raise ValueError(f"image: expected shape (3, H, W) or (B, 3, H, W), got {tuple(image.shape)}")

@@ -50,12 +50,12 @@ class RandomTransform:
         checked by :meth:`check_params`. Returns the same shape and dtype, values in [0, 1].
         """
         batched, was_unbatched = check_image(image)
+        self.check_params(params)
         if params.batch_size != batched.shape[0]:
             raise ValueError(
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
                 f"got {params.batch_size}"
             )
-        self.check_params(params)
         out = self._apply_validated(batched, params, **aux)
         return out[0] if was_unbatched else out
 

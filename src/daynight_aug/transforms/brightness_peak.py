@@ -22,6 +22,8 @@ from ..sampling import check_range, log_uniform
 from ..sampling import uniform as draw_uniform
 from .base import RandomTransform, batch_size_of
 
+_FRACTION = Interval(0.0, 1.0, open_low=True)  # (0, 1]: a darkening factor, a target mean luminance
+
 COLOUR_MODES = ("image", "cct")
 LIGHTING_MODELS = ("physical", "paper")
 PLACEMENTS = ("height", "paper")
@@ -403,6 +405,7 @@ class BrightnessPeak(RandomTransform):
             "contrast": NON_NEGATIVE, "saturation": NON_NEGATIVE, "blur_sigma": POSITIVE, "cct": POSITIVE,
             "light_xy": FINITE, "light_depth_fraction": UNIT,
             "metric_scale": NON_NEGATIVE, "light_position": FINITE,
+            "light_intensity": NON_NEGATIVE, "background_darken": _FRACTION, "exposure_target": _FRACTION,
         }
         check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
 
@@ -637,15 +640,17 @@ class BrightnessPeak(RandomTransform):
     def _scene(self, image, depth, intrinsics, camera_height, flat_ground):
         """Validated ``(depth, intrinsics, camera_height or None)``, or None without depth."""
         b, _, h, w = image.shape
+        flat_ground = check_bool(flat_ground, "flat_ground")
         if depth is None and not flat_ground:
             return None
         if camera_height is not None:  # metres; None: the depth is metric
-            check_parameter(camera_height, "camera_height", POSITIVE)
+            _check_camera_height(camera_height, b)
         if depth is None:
             if camera_height is None:
                 raise ValueError("camera_height: flat_ground=True needs the camera height in metres, got None")
             intrinsics = default_intrinsics(h, w, b, image.device) if intrinsics is None else intrinsics
-            return flat_ground_depth(intrinsics, camera_height, b, (h, w)).to(image), intrinsics.to(image), None
+            intrinsics = _camera_matrix(intrinsics, image)
+            return flat_ground_depth(intrinsics, camera_height, b, (h, w)).to(image), intrinsics, None
         check_tensor(depth, "depth")
         given = tuple(depth.shape)
         if depth.ndim == 3:
@@ -654,13 +659,7 @@ class BrightnessPeak(RandomTransform):
             raise ValueError(f"depth: expected shape {(b, 1, h, w)} or {(b, h, w)} to match the image {tuple(image.shape)}, got {given}")
         if intrinsics is None:
             raise ValueError("intrinsics: re-rendering from depth needs the (B, 3, 3) camera matrix in pixels, got None")
-        check_tensor(intrinsics, "intrinsics")
-        given = tuple(intrinsics.shape)
-        if given in ((3, 3), (1, 3, 3)):
-            intrinsics = intrinsics.expand(b, 3, 3)
-        if intrinsics.shape != (b, 3, 3):
-            raise ValueError(f"intrinsics: expected shape {(b, 3, 3)}, (1, 3, 3) or (3, 3), got {given}")
-        return depth.to(image), intrinsics.to(image), camera_height
+        return depth.to(image), _camera_matrix(intrinsics, image), camera_height
 
     def prepare(self, device="cpu") -> BrightnessPeak:
         """Build every bank item's working copy on ``device`` now; returns ``self``.
@@ -764,3 +763,24 @@ def flat_ground_depth(intrinsics: torch.Tensor, camera_height, batch: int, size)
     height = torch.as_tensor(camera_height, dtype=k.dtype, device=k.device).reshape(-1, 1)
     z = torch.where(v > 0, k[:, 1, 1:2] * height / v.clamp(min=1e-6), torch.full((), math.inf, dtype=k.dtype))
     return z[:, None, :, None].expand(batch, 1, h, w).contiguous()
+
+
+def _camera_matrix(intrinsics, image: torch.Tensor) -> torch.Tensor:
+    """The ``(B, 3, 3)`` camera matrix (pixels) in the image's dtype and device, from a
+    ``(B, 3, 3)``, ``(1, 3, 3)`` or ``(3, 3)`` tensor."""
+    b = image.shape[0]
+    check_tensor(intrinsics, "intrinsics")
+    given = tuple(intrinsics.shape)
+    if given in ((3, 3), (1, 3, 3)):
+        intrinsics = intrinsics.expand(b, 3, 3)
+    if intrinsics.shape != (b, 3, 3):
+        raise ValueError(f"intrinsics: expected shape {(b, 3, 3)}, (1, 3, 3) or (3, 3), got {given}")
+    return intrinsics.to(image)
+
+
+def _check_camera_height(camera_height, batch: int) -> None:
+    """A positive height in metres: one number, or one per sample (``(B,)``)."""
+    check_parameter(camera_height, "camera_height", POSITIVE)
+    shape = tuple(torch.as_tensor(camera_height).shape)  # a tensor as it is, on its device
+    if shape not in ((), (1,), (batch,)):
+        raise ValueError(f"camera_height: expected a number or {batch} per-sample heights in metres, got shape {shape}")

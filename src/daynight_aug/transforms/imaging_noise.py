@@ -194,6 +194,8 @@ class ImagingNoise(RandomTransform):
             "tukey_lambda": Interval(*TUKEY_LAMBDA_RANGE),
             "noise_seed": NON_NEGATIVE,
         }
+        if self.color_bias:  # the camera's colour-bias table is indexed by it
+            checks["camera_index"] = Interval(0, len(self.profiles) - 1)
         check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in checks.items()})
         if self.isp == "unprocess":
             unprocessing._check_params(params.isp, params.batch_size)
@@ -247,7 +249,7 @@ class ImagingNoise(RandomTransform):
     def _fused(self, data: torch.Tensor, params: ImagingNoiseParams, isp_in_kernel: bool) -> torch.Tensor | None:
         """The fused CPU kernel on ``data`` (an image if ``isp_in_kernel``, else raw DN); None where
         it does not apply (not on CPU, kernels disabled or failed: see ``functional.kernels``)."""
-        if data.device.type != "cpu" or not kernels.enabled():
+        if not kernels.accepts(data):  # CPU float32, no autograd
             return None
         terms = self._noise_terms(params, data)
         if terms["bias_dn"] is not None and terms["bias_dn"].ndim != 2:
