@@ -1,5 +1,6 @@
 """The console script and image I/O."""
 
+import json
 import re
 import subprocess
 import sys
@@ -82,6 +83,15 @@ def test_the_largest_seed_runs_the_demo_and_render(tmp_path):
     assert main(["demo", str(tmp_path / "day" / "x.png"), "--out", str(tmp_path / "sheet.jpg"), "--seed", top, *SMALL_BANK]) == 0
     argv = ["render", str(tmp_path / "day"), str(tmp_path / "night"), "--seed", top, "--preset", "ing_only", "--no-progress"]
     assert main(argv) == 0 and (tmp_path / "night" / "x.png").is_file()
+
+
+@pytest.mark.parametrize("preset", ["paper", "physical", "night", "bpg_only"])
+def test_render_bank_options_reach_every_preset_that_places_lights(tmp_path, preset):
+    save_image(tmp_path / "day" / "x.png", (np.random.default_rng(0).random((24, 32, 3)) * 255).astype(np.uint8))
+    argv = ["render", str(tmp_path / "day"), str(tmp_path / "night"), "--preset", preset, "--no-progress", *SMALL_BANK]
+    assert main(argv) == 0
+    bank = json.loads((tmp_path / "night" / "pipeline.json").read_text())["pipeline"]["bpg"]["bank"]
+    assert bank["count"] == 2 and bank["size"] == 64
 
 
 def test_demo_reports_a_missing_flare7k_root(tmp_path, capsys):

@@ -3,6 +3,7 @@
 import importlib
 import json
 import os
+import re
 import sys
 
 import warnings
@@ -375,3 +376,20 @@ def test_missing_package_says_what_to_install(monkeypatch, module, package):
     monkeypatch.delitem(sys.modules, f"daynight_aug.integrations.{module}", raising=False)
     with pytest.raises(ImportError, match=rf"daynight_aug\.integrations\.{module} needs {package}.*pip install {package}"):
         importlib.import_module(f"daynight_aug.integrations.{module}")
+
+
+@pytest.mark.parametrize("module, package, old", [("albumentations", "albumentations", "2.0.7"), ("torchvision", "torchvision", "0.20.1+cpu")])
+def test_a_too_old_package_is_refused_with_its_version(monkeypatch, module, package, old):
+    library = pytest.importorskip(package)
+    monkeypatch.setattr(library, "__version__", old)
+    monkeypatch.delitem(sys.modules, f"daynight_aug.integrations.{module}", raising=False)
+    with pytest.raises(ImportError, match=rf"needs {package}>=[0-9.]+ \(found {re.escape(old)}\).*pip install -U {package}"):
+        importlib.import_module(f"daynight_aug.integrations.{module}")
+
+
+def test_older_than_compares_release_numbers():
+    from daynight_aug.integrations import older_than
+
+    assert older_than("0.20.1+cpu", (0, 21)) and not older_than("0.21.0+cu130", (0, 21)) and not older_than("0.29.1", (0, 21))
+    assert older_than("2.0.7", (2, 0, 8)) and not older_than("2.0.8", (2, 0, 8)) and not older_than("2.1.0rc1", (2, 0, 8))
+    assert older_than("1.4", (2, 0, 8)) and not older_than("10.0", (2, 0, 8))

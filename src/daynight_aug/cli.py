@@ -50,7 +50,7 @@ def _demo(args) -> int:
 
 def _render(args) -> int:
     from .flares import Flare7KBank, ProceduralBank
-    from .pipeline import DayToNight
+    from .pipeline import LIGHT_PRESETS, DayToNight
     from .render import DEFAULT_CAMERA_HEIGHT, load_intrinsics, render_folder
 
     if args.depth_dir is None and (args.intrinsics or args.camera_height is not None or args.metric_depth):
@@ -60,7 +60,7 @@ def _render(args) -> int:
     intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
     height = None if args.metric_depth else (DEFAULT_CAMERA_HEIGHT if args.camera_height is None else args.camera_height)
     bank = None
-    if args.preset in ("paper", "bpg_only"):  # the other presets never place light sources
+    if args.preset in LIGHT_PRESETS:  # the noise-only presets never place light sources
         bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size)
     elif args.flare7k:
         bank = Flare7KBank(args.flare7k)
@@ -111,7 +111,7 @@ pairs (two frames per exposure, several exposures up to 70 % of saturation) per 
 sorted file-name order. The ISO of a file comes from its metadata, else from a folder named
 ISO<N> (e.g. DARK/ISO800/0001.dng). Writes the profile (load it with
 daynight_aug.cameras.load_profile or pass the path to ImagingNoise(cameras=...)) and beside it
-<name>_photon_transfer.png and <name>_ppcc.png. See docs/cameras.md."""
+<PROFILE stem>_photon_transfer.png and <PROFILE stem>_ppcc.png. See docs/cameras.md."""
 
 
 RENDER_EPILOG = """\

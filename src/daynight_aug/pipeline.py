@@ -27,6 +27,7 @@ from .transforms.base import batch_size_of
 _MASK64 = (1 << 64) - 1
 KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
 PRESETS = ("paper", "physical", "night", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
+LIGHT_PRESETS = PRESETS[:4]  # the presets that place light sources (the others are noise only)
 # preset("night"): the frame's exposure relative to the day one after the camera's own gain,
 # as s_d of Eq. 4 (linear factor s_d ** g_f ~ 0.003-0.06): street-lit city nights are 10-50 lx
 # against 1,000-100,000 lx of daylight, and auto-exposure and gain win back much, not all, of it.

@@ -23,6 +23,7 @@ that let intrinsics follow crops, pads, resizes and flips.
 from __future__ import annotations
 
 import importlib
+import itertools
 
 import numpy as np
 import torch
@@ -37,6 +38,18 @@ __all__ = ["albumentations", "ray", "torchvision"]
 def missing(module: str, requirement: str, package: str) -> ImportError:
     """The error a submodule raises when its optional library is missing or too old."""
     return ImportError(f"daynight_aug.integrations.{module} needs {requirement}: pip install {package}")
+
+
+def older_than(version: str, minimum: tuple[int, ...]) -> bool:
+    """Whether the release ``version`` (``"0.21.0+cu130"``, ``"2.0.8"``) is below ``minimum``;
+    its leading dotted integers are compared, a suffix such as ``rc1`` or ``+cpu`` ignored."""
+    parts = []
+    for part in version.split("+")[0].split("."):
+        digits = "".join(itertools.takewhile(str.isdigit, part))
+        if not digits:
+            break
+        parts.append(int(digits))
+    return tuple(parts) < minimum
 
 
 def call_seed(seed: int, draw: int) -> int:

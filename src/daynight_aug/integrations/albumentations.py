@@ -61,7 +61,7 @@ from __future__ import annotations
 import os
 import warnings
 
-from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, resize_intrinsics
+from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, older_than, resize_intrinsics
 
 # Albumentations checks online for a newer release when imported; this library never uses the
 # network at run time, so skip the check unless the user asked for it.
@@ -73,7 +73,7 @@ try:
     from albumentations.core.composition import BaseCompose
     from albumentations.core.transforms_interface import DualTransform, ImageOnlyTransform
 except ImportError as error:
-    raise missing("albumentations", "albumentations>=2.0", "albumentations") from error
+    raise missing("albumentations", "albumentations>=2.0.8", "albumentations") from error
 
 import cv2
 import numpy as np
@@ -82,8 +82,9 @@ import torch
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 
-if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or str(getattr(albumentations, "__version__", "2")).split(".")[0] in ("0", "1"):
-    raise missing("albumentations", f"albumentations>=2.0 (found {albumentations.__version__})", "-U albumentations")
+# 2.0.8: the release this adapter is tested with (pyproject's lower bound)
+if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than(albumentations.__version__, (2, 0, 8)):
+    raise missing("albumentations", f"albumentations>=2.0.8 (found {albumentations.__version__})", "-U albumentations")
 
 __all__ = ["DayToNight", "follow_intrinsics"]
 
@@ -92,7 +93,7 @@ _PIPELINE_ARGS = ("bpg", "ing", "bpg_probability", "ing_probability", "seed")
 
 
 class DayToNight(ImageOnlyTransform):
-    """Albumentations wrapper of :class:`daynight_aug.DayToNight` (BPG then ING, paper defaults).
+    """Albumentations wrapper of :class:`daynight_aug.DayToNight` (BPG then ING, the library defaults).
 
     Parameters
     ----------

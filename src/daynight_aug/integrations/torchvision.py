@@ -49,15 +49,20 @@ nights differ from those of ``num_workers=0``: for nights independent of the wor
 
 from __future__ import annotations
 
-from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, resize_intrinsics
+from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, older_than, resize_intrinsics
 
 try:
     import PIL.Image
+    import torchvision
     from torchvision import tv_tensors
     from torchvision.transforms import v2
     from torchvision.transforms.v2 import functional as F
 except ImportError as error:
-    raise missing("torchvision", "torchvision>=0.16 (transforms.v2)", "torchvision") from error
+    raise missing("torchvision", "torchvision>=0.21 (transforms.v2)", "torchvision") from error
+
+# 0.21: the first release whose v2.Transform has the public make_params / transform hooks used here
+if older_than(torchvision.__version__, (0, 21)):
+    raise missing("torchvision", f"torchvision>=0.21 (found {torchvision.__version__})", "-U torchvision")
 
 import torch
 
