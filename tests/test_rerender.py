@@ -156,3 +156,17 @@ def test_flat_ground_takes_the_camera_matrix_in_every_accepted_shape():
         bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k[:1].expand(3, 3, 3))
     with pytest.raises(TypeError, match="intrinsics: expected a floating-point tensor"):
         bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k.long())
+
+
+@pytest.mark.parametrize("lighting", ["paper", "physical"])
+def test_paper_normals_do_not_depend_on_the_shading_resolution(lighting):
+    # the paper formula differentiates depth per image pixel: at shading_scale 0.5 a shading pixel
+    # spans two of them (unscaled, the road's normals tilted and its light grew by a quarter)
+    image, depth, k = scene(batch=1)
+    image = torch.full_like(image, 0.5)
+    added = {}
+    for scale in (1.0, 0.5):
+        bp = BrightnessPeak(blob_bank(), lighting=lighting, normals="paper", shading_scale=scale)
+        p = bp.resolve(bp.sample_params(1, gen(3)), image, depth=depth, intrinsics=k, camera_height=None)
+        added[scale] = bp.reflections(image, p, bp.light_sources(p, "cpu"), depth, k).sum().item()
+    assert added[1.0] > 0 and abs(added[0.5] / added[1.0] - 1) < 0.03

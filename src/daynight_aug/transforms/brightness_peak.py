@@ -188,7 +188,8 @@ class BrightnessPeak(RandomTransform):
         physical Blinn-Phong lobe).
     normals : {"exact", "paper"}
         Surface normals from the back-projected point cloud (default), or the paper's
-        orthographic formula (see ``functional.geometry.depth_to_normals``).
+        orthographic formula (see ``functional.geometry.depth_to_normals``), its derivatives
+        per pixel of the full-resolution image whatever ``shading_scale``.
     reflection_gain : float
         Multiplies the reflections, >= 0 (1: the model as stated).
     background_darken_range : (float, float)
@@ -535,7 +536,10 @@ class BrightnessPeak(RandomTransform):
             depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
             image_s = F.interpolate(image, size=small, mode="area")
         points = geometry.backproject(depth_s, k_s)
-        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals)
+        # the paper formula's derivatives are per full-resolution pixel: a shading pixel spans
+        # 1 / shading_scale of them (the two axes agree to the rounding of the shading size)
+        per_pixel = (small[0] / h + small[1] / w) / 2
+        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals, scale=per_pixel)
         points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
         if self.lighting == "paper":
             diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
