@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from daynight_aug.cameras import NoiseProfile, get_camera, list_cameras, load_profile, resolve_camera
+from daynight_aug.cameras.profile import ProfileTable
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "eld_camera_params.json"
 ELD_FIVE = ["CanonEOS5D4", "CanonEOS700D", "CanonEOS70D", "NikonD850", "SonyA7S2"]
@@ -138,6 +139,7 @@ def test_missing_field_and_bad_suffix(tmp_path):
         ({"tukey_read": {"slope": 0.5, "bias": 0.5, "sigma": 3.0}}, r"mycam.json.tukey_read.sigma: expected a residual std .* in \[0, 1\]"),
         ({"bit_depth": True}, "mycam.json.bit_depth: expected an integer"),
         ({"color_bias_dn": [["a"]]}, "mycam.json.color_bias_dn: expected a list of rows of numbers"),
+        ({"color_bias_gains": [1.0]}, r"mycam.json.color_bias_gains: expected one gain > 0 \(DN/e-\) per colour-bias row \(18\)"),
     ],
 )
 def test_profile_values_are_bounded_and_unknown_fields_refused(tmp_path, change, message):
@@ -145,6 +147,20 @@ def test_profile_values_are_bounded_and_unknown_fields_refused(tmp_path, change,
     path.write_text(json.dumps(_profile_dict() | change))
     with pytest.raises(ValueError, match=message):
         load_profile(path)
+
+
+def test_colour_bias_rows_at_their_own_gains_are_looked_up_by_the_nearest():
+    # a calibration's rows sit at its ISOs' gains, however spaced; without gains, rows are taken
+    # as evenly spaced in log K over gain_range (ELD's bins)
+    rows = [[1.0] * 4, [2.0] * 4, [3.0] * 4]
+    base = _profile_dict() | {"gain_range": [0.25, 4.0], "color_bias_dn": rows}
+    at_gains = ProfileTable([NoiseProfile.from_dict(base | {"color_bias_gains": [0.25, 3.5, 4.0]})])
+    evenly = ProfileTable([NoiseProfile.from_dict(base)])
+    gain = torch.tensor([0.3, 1.0, 3.4, 3.9])
+    camera = torch.zeros(4, dtype=torch.long)
+    assert at_gains.color_bias(camera, gain)[:, 0].tolist() == [1.0, 2.0, 2.0, 3.0]
+    assert evenly.color_bias(camera, gain)[:, 0].tolist() == [1.0, 2.0, 3.0, 3.0]
+    assert NoiseProfile.from_dict(base | {"color_bias_gains": [0.25, 3.5, 4.0]}).to_dict()["color_bias_gains"] == [0.25, 3.5, 4.0]
 
 
 def test_every_built_in_profile_lies_within_the_bounds():

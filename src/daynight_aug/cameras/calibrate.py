@@ -175,6 +175,7 @@ def profile_from_isos(isos, bit_depth: int, name: str) -> NoiseProfile:
             "bit_depth": bit_depth,
             "tukey_lambdas": [r.tukey_lambda for r in isos],
             "color_bias_dn": [list(r.color_bias_dn) for r in isos],
+            "color_bias_gains": gains,  # one row per ISO, at its measured gain
             **fits,
         },
         source=f"calibrate_profile({name!r})",

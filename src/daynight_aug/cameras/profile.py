@@ -33,7 +33,7 @@ import torch
 
 _FIT_KEYS = ("slope", "bias", "sigma")
 _FITS = ("gaussian_read", "tukey_read", "row")
-_FIELDS = ("name", "gain_range", *_FITS, "tukey_lambdas", "color_bias_dn", "bit_depth", "profile")
+_FIELDS = ("name", "gain_range", *_FITS, "tukey_lambdas", "color_bias_dn", "color_bias_gains", "bit_depth", "profile")
 TUKEY_LAMBDA_RANGE = (-0.5, 0.5)
 MAX_RESIDUAL_SIGMA = 1.0
 
@@ -77,8 +77,13 @@ class NoiseProfile:
         Observed Tukey-lambda shapes; one is drawn uniformly per sample (0 is the logistic).
     color_bias_dn : tuple of tuple of float
         Per-K-bin mean dark offsets in DN, columns the Bayer sites (0, 0), (0, 1), (1, 1), (1, 0)
-        (R, G, B, G for RGGB; ELD's release). Row ``i`` of ``n`` belongs to the gain
-        ``K_min (K_max / K_min)**(i / (n - 1))``; applied by ``ImagingNoise(color_bias=True)``.
+        (R, G, B, G for RGGB; ELD's release); applied by ``ImagingNoise(color_bias=True)`` from
+        the row whose gain is nearest in ``log K``.
+    color_bias_gains : tuple of float
+        The gain (DN/e-) of each row of ``color_bias_dn`` (a calibration's ISOs), or empty: row
+        ``i`` of ``n`` belongs to ``K_min (K_max / K_min)**(i / (n - 1))``. ELD's release gives
+        no gains for its bins; evenly spaced in ``log K`` over its range is this library's
+        reading of them (an assumption).
     bit_depth : int
         Raw bit depth; ``white_level = 2**bit_depth - 1``.
     profile : str
@@ -92,6 +97,7 @@ class NoiseProfile:
     row: LogLinearFit
     tukey_lambdas: tuple[float, ...]
     color_bias_dn: tuple[tuple[float, ...], ...] = field(default=(), repr=False)
+    color_bias_gains: tuple[float, ...] = field(default=(), repr=False)
     bit_depth: int = 14
     profile: str = "Profile-1"
 
@@ -115,6 +121,9 @@ class NoiseProfile:
         d["gain_range"] = list(self.gain_range)
         d["tukey_lambdas"] = list(self.tukey_lambdas)
         d["color_bias_dn"] = [list(r) for r in self.color_bias_dn]
+        d["color_bias_gains"] = list(self.color_bias_gains)
+        if not self.color_bias_gains:
+            del d["color_bias_gains"]
         return d
 
     @classmethod
@@ -142,6 +151,11 @@ class NoiseProfile:
         bias = data.get("color_bias_dn", [])
         if not isinstance(bias, list) or not all(isinstance(r, list) and all(_is_number(v) for v in r) for r in bias):
             raise ValueError(f"{source}.color_bias_dn: expected a list of rows of numbers, got {bias!r}")
+        bias_gains = data.get("color_bias_gains", [])
+        if not isinstance(bias_gains, list) or not all(_is_number(g) and g > 0 for g in bias_gains) or (bias_gains and len(bias_gains) != len(bias)):
+            raise ValueError(
+                f"{source}.color_bias_gains: expected one gain > 0 (DN/e-) per colour-bias row ({len(bias)}), or none, got {bias_gains!r}"
+            )
         profile = data.get("profile", "Profile-1")
         if not isinstance(profile, str):
             raise ValueError(f"{source}.profile: expected str, got {type(profile).__name__}")
@@ -150,6 +164,7 @@ class NoiseProfile:
             gain_range=(float(gain_range[0]), float(gain_range[1])),
             tukey_lambdas=tuple(float(v) for v in lambdas),
             color_bias_dn=tuple(tuple(float(v) for v in row) for row in bias),
+            color_bias_gains=tuple(float(g) for g in bias_gains),
             bit_depth=bit_depth,
             profile=profile,
             **fits,
@@ -178,8 +193,9 @@ class ProfileTable:
         return len(self.profiles)
 
     @functools.cached_property
-    def color_bias_table(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(rows (P, R, 4) DN, row counts (P,), log gain ranges (P, 2))``; no rows: one of zeros.
+    def color_bias_table(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(rows (P, R, 4) DN, their log gains (P, R))``, padded with rows of +inf log gain; a
+        profile without rows has one of zeros.
 
         Built (and the rows checked: 4 values each) on first use."""
         for p in self.profiles:
@@ -188,21 +204,23 @@ class ProfileTable:
                 raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {lengths} values, expected 4 (one per site)")
         longest = max(1, *(len(p.color_bias_dn) for p in self.profiles))
         rows = torch.zeros((len(self.profiles), longest, 4), dtype=torch.float64)
+        log_gains = torch.full((len(self.profiles), longest), math.inf, dtype=torch.float64)
         for i, p in enumerate(self.profiles):
-            if p.color_bias_dn:
-                rows[i, : len(p.color_bias_dn)] = torch.tensor(p.color_bias_dn, dtype=torch.float64)
-        counts = torch.tensor([max(1, len(p.color_bias_dn)) for p in self.profiles])
-        log_range = torch.log(torch.tensor([p.gain_range for p in self.profiles], dtype=torch.float64))
-        return rows, counts, log_range
+            n = len(p.color_bias_dn)
+            if n:
+                rows[i, :n] = torch.tensor(p.color_bias_dn, dtype=torch.float64)
+            low, high = math.log(p.gain_range[0]), math.log(p.gain_range[1])
+            evenly = [low + (high - low) * j / max(n - 1, 1) for j in range(max(n, 1))]
+            log_gains[i, : max(n, 1)] = torch.tensor([math.log(g) for g in p.color_bias_gains] or evenly, dtype=torch.float64)
+        return rows, log_gains
 
     def color_bias(self, camera_index: torch.Tensor, gain: torch.Tensor) -> torch.Tensor:
-        """ELD's colour bias at gains ``gain`` (DN/e-, ``(B,)``): ``(B, 4)`` DN, sites as in
+        """The colour bias at gains ``gain`` (DN/e-, ``(B,)``): ``(B, 4)`` DN, sites as in
         :attr:`NoiseProfile.color_bias_dn`, from the row whose gain is nearest in ``log K``
-        (rows evenly spaced in ``log K`` over ``gain_range``); zeros for a profile without rows."""
-        rows, counts, log_range = self.color_bias_table
-        low, high = log_range[camera_index].unbind(-1)
-        position = (torch.log(gain.double()) - low) / (high - low) * (counts[camera_index] - 1)
-        slot = torch.minimum(torch.clamp(torch.round(position), min=0).long(), counts[camera_index] - 1)
+        (:attr:`NoiseProfile.color_bias_gains`); zeros for a profile without rows."""
+        rows, log_gains = self.color_bias_table
+        distance = (log_gains[camera_index] - torch.log(gain.double())[:, None]).abs()
+        slot = distance.argmin(dim=1)
         return rows[camera_index, slot].float()
 
     def sample(self, camera_index: torch.Tensor, gain: torch.Tensor, generator=None) -> NoiseDraw:
