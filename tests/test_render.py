@@ -199,3 +199,46 @@ def test_cli_depth_options_and_failures(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["render", str(tmp_path / "empty"), str(tmp_path / "out3"), "--no-progress", *SMALL_BANK]) == 2
     assert "no images" in capsys.readouterr().err and not (tmp_path / "out3").exists()
+
+
+def test_resume_renders_a_changed_input_again_and_gives_added_images_unused_keys(tmp_path):
+    src, out = tmp_path / "day", tmp_path / "night"
+    for i, name in enumerate(["b.png", "c.png"]):
+        save_image(src / name, day_image(i))
+    assert render_folder(src, out, pipeline(), progress=False).rendered == 2
+    first = (out / "b.png").read_bytes()
+    # an input edited in place is rendered again, under its recorded key
+    save_image(src / "c.png", day_image(5))
+    summary = render_folder(src, out, pipeline(), progress=False)
+    assert (summary.rendered, summary.skipped) == (1, 1) and (out / "b.png").read_bytes() == first
+    assert read_params(out)["c.png"]["key"] == [0, 1]
+    assert read_params(out)["c.png"]["source_sha256"] == hashlib.sha256((src / "c.png").read_bytes()).hexdigest()
+    # an image added before the others cannot take a recorded key (0): it gets the next unused one
+    save_image(src / "a.png", day_image(7))
+    assert render_folder(src, out, pipeline(), progress=False).rendered == 1
+    keys = {path: line["key"][1] for path, line in read_params(out).items()}
+    assert keys == {"a.png": 3, "b.png": 0, "c.png": 1}
+    assert np.array_equal(rerender(out, "a.png"), read_rgb(out / "a.png"))  # its line replays
+
+
+def test_a_folder_that_is_not_a_renders_is_not_overwritten(tmp_path):
+    src, out = make_tree(tmp_path / "day", corrupt=False), tmp_path / "night"
+    (out / "sub").mkdir(parents=True)
+    (out / "sub" / "b.jpg").write_bytes(b"precious")
+    with pytest.raises(ValueError, match=r"is not a render's folder .* holds 1 file\(s\) this run would overwrite \(sub/b.jpg\)"):
+        render_folder(src, out, pipeline(), progress=False)
+    assert (out / "sub" / "b.jpg").read_bytes() == b"precious" and not (out / PIPELINE_FILE).exists()
+    (out / "sub" / "b.jpg").unlink()  # other files are fine
+    (out / "notes.md").write_text("mine")
+    assert render_folder(src, out, pipeline(), progress=False).rendered == len(GOOD)
+
+
+def test_relative_folders_reach_the_ray_engine_as_absolute_paths(tmp_path, monkeypatch):
+    # Ray workers resolve paths in their own working directory, maybe on another machine
+    ray_engine = pytest.importorskip("daynight_aug.integrations.ray")
+    seen = {}
+    monkeypatch.setattr(ray_engine, "render_todo", lambda todo, header, input_dir, output_dir, depth_dir, *a: seen.update(i=input_dir, o=output_dir))
+    make_tree(tmp_path / "day", corrupt=False)
+    monkeypatch.chdir(tmp_path)
+    render_folder("day", "night", pipeline(), progress=False, engine="ray")
+    assert seen["i"] == tmp_path / "day" and seen["o"] == tmp_path / "night"

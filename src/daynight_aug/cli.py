@@ -74,7 +74,7 @@ def _render(args) -> int:
     if summary.failed:
         print("failed: " + ", ".join(path for path, _ in summary.failed), file=sys.stderr)
     if summary.total == 0:
-        print(f"daynight-aug render: no images (png, jpg, jpeg, bmp, tif) under {args.input_dir}", file=sys.stderr)
+        print(f"daynight-aug render: no images (png, jpg, jpeg, bmp, tif, tiff) under {args.input_dir}", file=sys.stderr)
     return summary.exit_code
 
 
@@ -122,7 +122,9 @@ outputs: OUTPUT_DIR/<relative path of each input> (same name, extension and form
                  "size", "source_sha256"}; daynight_aug.render.rerender(OUTPUT_DIR, path)
                  re-renders any output exactly from them
 The key index is the image's position in the sorted list of relative paths, so results do not
-depend on --workers or --engine. Re-running resumes: images whose output and params line exist are skipped.
+depend on --workers or --engine. Re-running resumes: images whose output and params line exist and
+whose input is unchanged (SHA-256) are skipped; images added since take the keys after the last one.
+A folder without pipeline.json that holds files the run would write is refused.
 Nothing is written outside OUTPUT_DIR: symbolic links inside it are never followed or replaced
 (such an image fails), and one render at a time may write into it.
 Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm);

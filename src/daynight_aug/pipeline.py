@@ -83,8 +83,9 @@ class DayToNight:
     Parameters
     ----------
     bpg, ing : BrightnessPeak, ImagingNoise, optional
-        The stages; defaults are the paper's (``BrightnessPeak()`` renders or loads the
-        procedural light-source bank).
+        The stages; defaults ``BrightnessPeak()`` (physical lighting; it renders or loads the
+        procedural light-source bank) and ``ImagingNoise()`` (the paper's). The paper's
+        lighting is ``DayToNight.preset("paper")``.
     bpg_probability, ing_probability : float
         Probability that each stage fires for a sample (paper: 0.5, 0.5). Change them during
         training through these attributes (validated: a real number in [0, 1]), e.g. with

@@ -48,8 +48,14 @@ went missing), the last line wins; both describe the same image.
 
 Resuming and concurrency
 ------------------------
-An image is skipped when its output file exists **and** ``params.jsonl`` has its line; anything
-else is rendered (again). A killed run leaves at most a partial last line, which the next run
+An image is skipped when its output file exists **and** ``params.jsonl`` has its line **and**
+that line's ``source_sha256`` is the input's (a resumed run hashes every input once); anything
+else is rendered (again): an input edited since, or another folder's image of the same name, is
+rendered again under its recorded key. An image without a line takes its position in the sorted
+list of relative paths as key index, unless a recorded line holds it (images added to the input
+folder after a run): then a key after every position and recorded key, so keys stay unique in a
+folder. A folder without
+``pipeline.json`` that already holds files a run would write is refused (``ValueError``). A killed run leaves at most a partial last line, which the next run
 drops, and possibly hidden ``.<name>.*.tmp`` files, which are never read (safe to delete). A
 second run into the same folder must use the same pipeline configuration, seed and depth
 settings (else ``ValueError``); the input and depth folders may have moved. A ``pipeline.json``
@@ -486,11 +492,12 @@ def render_folder(
     Returns a :class:`RenderSummary`; bad images are reported, counted and skipped.
     """
     log = sys.stderr if log is None else log
-    input_dir, output_dir = Path(input_dir), Path(output_dir)
+    # absolute: Ray workers, possibly on other machines, resolve paths in their own directory
+    input_dir, output_dir = Path(input_dir).absolute(), Path(output_dir).absolute()
     _check_separate(input_dir, output_dir, "input folder")
     rels = find_images(input_dir)
     if depth_dir is not None:
-        depth_dir = Path(depth_dir)
+        depth_dir = Path(depth_dir).absolute()
         if not depth_dir.is_dir():
             raise ValueError(f"depth_dir: not a folder: {str(depth_dir)!r}")
         _check_separate(depth_dir, output_dir, "depth folder")
@@ -516,22 +523,81 @@ def render_folder(
 
     if not rels:  # nothing to do: leave no output folder behind
         return RenderSummary()
+    _check_no_clobbering(output_dir, rels)
     header = _header(pipeline, input_dir, depth_dir, intrinsics, camera_height)
     summary = RenderSummary(total=len(rels))
     with _open_output(output_dir, header) as record:
-        done = read_params(output_dir)
-        todo = []
-        for index, rel in enumerate(rels):
-            if rel in done and (output_dir / rel).is_file():
-                summary.skipped += 1
-            else:
-                todo.append((index, rel))
+        todo, summary.skipped = _plan(rels, read_params(output_dir), input_dir, output_dir, progress)
         if todo and engine == "ray":
             take = _recorder(header, depth_dir, record, summary, lambda message: print(message, file=log))
             ray_engine.render_todo(todo, header, input_dir, output_dir, depth_dir, take, workers, address, progress)
         elif todo:
             _render_todo(todo, header, input_dir, output_dir, depth_dir, workers, record, summary, progress, log)
     return summary
+
+
+def _check_no_clobbering(output_dir: Path, rels: list[str]) -> None:
+    """Refuse a folder that is not a render's (neither ``pipeline.json`` nor ``params.jsonl``)
+    but holds files a run would overwrite: they are not ours to replace."""
+    if not output_dir.is_dir() or any((output_dir / name).exists() for name in (PIPELINE_FILE, PARAMS_FILE)):
+        return  # a render's folder (:func:`_open_output` checks it)
+    taken = [rel for rel in rels if _would_replace(output_dir, rel)]
+    if taken:
+        raise ValueError(
+            f"output_dir: {str(output_dir)!r} is not a render's folder (no {PIPELINE_FILE}) but holds "
+            f"{len(taken)} file(s) this run would overwrite ({', '.join(taken[:3])}{', ...' if len(taken) > 3 else ''}); "
+            "use an empty or new folder"
+        )
+
+
+def _would_replace(output_dir: Path, rel: str) -> bool:
+    """Whether saving ``rel`` would replace a file (not a link, nor through one: those images
+    fail on their own, :func:`_destination`)."""
+    try:
+        return _destination(output_dir, rel).exists()
+    except ValueError:
+        return False
+
+
+def _plan(rels: list[str], done: dict, input_dir: Path, output_dir: Path, progress: bool) -> tuple[list, int]:
+    """``(todo, skipped)``: the ``(key index, relative path)`` pairs to render and how many
+    images are done already.
+
+    An image is done when its output exists and its params line records this input's SHA-256;
+    one whose input changed since (edited, or another folder's file of that name) is rendered
+    again under its recorded key. An image without a line takes its position in the sorted list
+    (so a new folder, or a line lost to a killed run, gives the same nights), unless a recorded
+    line holds that key (images added since): then the next key after every position and every
+    recorded key, so no two images of a folder share one.
+    """
+    from tqdm import tqdm
+
+    used = {k for k in map(_key_index, done.values()) if k is not None}
+    spare = max(len(rels) - 1, *used, -1) + 1
+    todo, skipped = [], 0
+    check = tqdm(list(enumerate(rels)), unit="img", desc="resume: checking inputs", file=sys.stderr, disable=not (progress and done))
+    for position, rel in check:
+        line = done.get(rel)
+        key = None if line is None else _key_index(line)
+        if key is None:
+            key = position if position not in used else spare
+            if key == spare:
+                spare += 1
+            used.add(key)
+            todo.append((key, rel))
+        elif (output_dir / rel).is_file() and line.get("source_sha256") == _sha256(input_dir / rel):
+            skipped += 1
+        else:
+            todo.append((key, rel))
+    return todo, skipped
+
+
+def _key_index(line: dict) -> int | None:
+    """The key index of a params line (``"key": [epoch, index]``), None if it has none."""
+    key = line.get("key")
+    if isinstance(key, list) and len(key) == 2 and isinstance(key[1], int) and not isinstance(key[1], bool) and key[1] >= 0:
+        return key[1]
+    return None
 
 
 @contextlib.contextmanager

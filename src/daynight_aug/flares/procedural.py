@@ -137,7 +137,7 @@ class ProceduralBank(LightSourceBank):
     Light source ``i`` is ``render_light_source(np.random.default_rng([seed, i]), size,
     **render_kwargs)``: the same seed gives the same bank on any machine and in any process, and
     growing ``count`` keeps the first items' content (though a new ``count`` is a new cache
-    folder). Missing items are rendered at construction (~0.7 s each at ``size=512``, so ~25 s
+    folder). Missing items are rendered at construction (~0.7 s each at ``size=512``, so ~23 s
     for the default 32 on one core, once) with a progress bar; later constructions only check
     that the files exist. Items are loaded lazily and kept in memory (float16, 1.5 MB each at 512;
     the in-memory copy is not pickled, so DataLoader workers reload from disk). See the module

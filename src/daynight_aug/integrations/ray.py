@@ -30,6 +30,7 @@ the ``[ray]`` extra when Ray Data is missing or older than 2.31.
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 
@@ -42,9 +43,12 @@ try:
     import ray
     import ray.data
 except ImportError as error:
-    raise missing("ray", "Ray Data (ray[data]>=2.31)", "'daynight-aug[ray]'") from error
+    raise missing(
+        "ray", "Ray Data (ray[data]>=2.31)",
+        "'ray[data]>=2.31' (or -e '.[ray]' in a checkout; pip install 'daynight-aug[ray]' once published)",
+    ) from error
 if tuple(int(part) for part in ray.__version__.split(".")[:2]) < MIN_VERSION:
-    raise missing("ray", f"Ray Data (ray[data]>=2.31, found {ray.__version__})", "-U 'daynight-aug[ray]'")
+    raise missing("ray", f"Ray Data (ray[data]>=2.31, found {ray.__version__})", "-U 'ray[data]>=2.31'")
 
 __all__ = ["RenderImages", "image_rows", "render_todo"]
 
@@ -106,8 +110,8 @@ def render_todo(todo, header, input_dir, output_dir, depth_dir, take, workers=0,
 
     Joins the Ray cluster at ``address`` (``"auto"``: the one ``ray start`` runs here) unless Ray
     is initialised already; with neither, starts a local instance, and shuts down what it started.
-    ``workers`` actors of one CPU each (0: one per CPU of the cluster). ``progress``: Ray Data's
-    progress bars on stderr.
+    ``workers`` actors of one CPU each (0, or more than the cluster has CPUs: one per CPU of the
+    cluster). ``progress``: Ray Data's progress bars on stderr.
     """
     started = not ray.is_initialized()
     if started:
@@ -116,8 +120,10 @@ def render_todo(todo, header, input_dir, output_dir, depth_dir, take, workers=0,
     bars = context.enable_progress_bars
     context.enable_progress_bars = bool(progress)
     try:
-        actors = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        actors = min(actors, len(todo))
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        if workers > cpus:  # actors of one CPU each beyond the cluster's would wait forever
+            warnings.warn(f"workers: {workers} actors asked, the Ray cluster has {cpus} CPUs: using {cpus}", RuntimeWarning, stacklevel=2)
+        actors = min(workers or cpus, cpus, len(todo))
         blocks, batch = _blocks(len(todo), actors)
         rows = ray.data.from_items(image_rows(todo), override_num_blocks=blocks)
         args = (header, str(input_dir), str(output_dir), None if depth_dir is None else str(depth_dir))

@@ -223,7 +223,7 @@ def render_light_source(
 
     Notes
     -----
-    About 0.8 s on one CPU core at ``size=512`` with the defaults (37 wavelengths on a 768
+    About 0.7 s on one CPU core at ``size=512`` with the defaults (37 wavelengths on a 768
     grid); time grows as ``grid^2 log grid`` times the number of wavelengths.
     """
     rng = _check_rng(rng)
