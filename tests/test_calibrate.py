@@ -273,6 +273,9 @@ def test_cli_calibrate_reads_dngs_by_iso_folder_and_writes_profile_and_plots(tmp
         assert image.shape == (480, 640, 3) and (image < 128).any(axis=2).mean() > 0.01  # something drawn
     assert "my_camera_ppcc.png" in capsys.readouterr().out
     ImagingNoise(cameras=[str(out)])  # the written file drives the transform
+    # a bit depth below the files' white level would write a profile of the wrong white level
+    assert main(["calibrate", "--dark", str(dark), "--flat", str(flat), "-o", str(out), "--no-progress", "--bit-depth", "8"]) == 2
+    assert "--bit-depth: the files hold values of 14 bits, more than --bit-depth 8" in capsys.readouterr().err
 
 
 def test_cli_calibrate_iso_from_metadata_and_errors_name_the_file(tmp_path, capsys, monkeypatch):

@@ -64,6 +64,9 @@ def test_demo_reports_a_missing_image_as_not_found(tmp_path, capsys):
         (["demo", "--seed", "-1"], r"argument --seed: expected an integer in \[0, 2\*\*64\)"),
         (["render", "in", "out", "--seed", str(2**64)], r"argument --seed: expected an integer in \[0, 2\*\*64\)"),
         (["render", "in", "out", "--seed", "1.5"], r"argument --seed: expected an integer, got '1\.5'"),
+        (["render", "in", "out", "--camera-height", "inf"], r"argument --camera-height: expected finite metres > 0, got inf"),
+        (["render", "in", "out", "--camera-height", "0"], r"argument --camera-height: expected finite metres > 0, got 0"),
+        (["calibrate", "--dark", "d", "--flat", "f", "-o", "p.toml", "--bit-depth", "0"], r"argument --bit-depth: expected a bit depth in \[1, 24\], got 0"),
     ],
 )
 def test_bad_arguments_are_usage_errors_before_any_work(tmp_path, monkeypatch, capsys, argv, message):
@@ -75,6 +78,18 @@ def test_bad_arguments_are_usage_errors_before_any_work(tmp_path, monkeypatch, c
     err = capsys.readouterr().err
     assert re.search(message, err) and "Traceback" not in err
     assert not list(tmp_path.iterdir())  # nothing written, not even the cache
+
+
+def test_an_interrupted_render_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    from daynight_aug import render
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render, "render_folder", interrupted)
+    assert main(["render", str(tmp_path / "in"), str(tmp_path / "out"), "--preset", "ing_only"]) == 130
+    err = capsys.readouterr().err
+    assert "daynight-aug: interrupted; run the same command again to resume" in err and "Traceback" not in err
 
 
 def test_the_largest_seed_runs_the_demo_and_render(tmp_path):

@@ -228,3 +228,9 @@ def test_kitti_raw_reads_split_files_and_scales_intrinsics(tmp_path):
     split.write_text(f"{drive} 5\n")
     with pytest.raises(ValueError, match="split_file"):
         datasets.kitti_raw(tmp_path, split)
+
+
+def test_a_synthetic_sequence_needs_three_frames():
+    with pytest.raises(ValueError, match=r"frames: expected an integer >= 3 \(a target between two sources\), got 2"):
+        datasets.SyntheticSequence(frames=2, height=SIZE[0], width=SIZE[1])
+    assert len(datasets.SyntheticSequence(frames=3, height=SIZE[0], width=SIZE[1])) == 1

@@ -145,6 +145,8 @@ class SyntheticSequence(torch.utils.data.Dataset):
     """
 
     def __init__(self, frames: int = 24, height: int = 64, width: int = 192, seed: int = 0, first_frame: int = 0):
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 3:
+            raise ValueError(f"frames: expected an integer >= 3 (a target between two sources), got {frames!r}")
         self.size = check_size(height, width)
         self.K = synthetic_intrinsics(self.size)
         boxes = synthetic_boxes(seed)

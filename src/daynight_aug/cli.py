@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -19,6 +20,28 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if not 0 <= value < SEED_LIMIT:
         raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**64) (64 bits), got {value}")
+    return value
+
+
+def _metres(text: str) -> float:
+    """argparse type: a finite length in metres > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected finite metres > 0, got {text}")
+    return value
+
+
+def _bit_depth(text: str) -> int:
+    """argparse type: a raw bit depth in [1, 24]."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 1 <= value <= 24:
+        raise argparse.ArgumentTypeError(f"expected a bit depth in [1, 24], got {value}")
     return value
 
 
@@ -61,7 +84,7 @@ def _render(args) -> int:
     height = None if args.metric_depth else (DEFAULT_CAMERA_HEIGHT if args.camera_height is None else args.camera_height)
     bank = None
     if args.preset in LIGHT_PRESETS:  # the noise-only presets never place light sources
-        bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size)
+        bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size, progress=not args.no_progress)
     elif args.flare7k:
         bank = Flare7KBank(args.flare7k)
     pipeline = DayToNight.preset(args.preset, seed=args.seed, bank=bank)
@@ -95,6 +118,8 @@ def _calibrate(args) -> int:
         raise ValueError(f"--flat: expected pairs (an even number of files) per ISO, got an odd number at ISO {odd}")
     flats = {iso: list(stack.reshape(-1, 2, *stack.shape[1:])) for iso, stack in frames["flat"].items()}
     bit_depth = args.bit_depth or max(depths)
+    if bit_depth < max(depths):
+        raise ValueError(f"--bit-depth: the files hold values of {max(depths)} bits, more than --bit-depth {bit_depth}")
     with tqdm(total=len(frames["dark"]), desc="calibrating", unit="ISO", disable=args.no_progress) as bar:
         isos = calibrate_isos(frames["dark"], flats, bit_depth, progress=lambda _: bar.update())
     profile = profile_from_isos(isos, bit_depth, args.name or args.out.stem)
@@ -158,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--depth-dir", type=Path, metavar="D", help="depth maps at the same relative path stem (.npy metres/up to scale, or 16-bit .png in mm)")
     render.add_argument("--intrinsics", type=Path, metavar="FILE", help='JSON {"fx", "fy", "cx", "cy"} or a 3x3 list, pixels, for every image (required with --depth-dir)')
     scale = render.add_mutually_exclusive_group()
-    scale.add_argument("--camera-height", type=float, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
+    scale.add_argument("--camera-height", type=_metres, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
     scale.add_argument("--metric-depth", action="store_true", help="the depth maps are already in metres")
     render.add_argument("--seed", type=_seed, default=0, help="pipeline seed, 0 <= seed < 2**64 (default: %(default)s)")
     render.add_argument("--workers", type=int, help="processes (--engine ray: Ray actors); 0: one per CPU (of the cluster) (default: 1 local, 0 ray)")
@@ -180,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--flat", type=Path, required=True, metavar="DIR", help="folder of flat-field raw file pairs")
     calibrate.add_argument("-o", "--out", type=Path, required=True, metavar="PROFILE", help="profile to write, .toml or .json")
     calibrate.add_argument("--name", help="camera name stored in the profile (default: the profile's file name)")
-    calibrate.add_argument("--bit-depth", type=int, help="raw bit depth (default: the smallest holding the files' white level)")
+    calibrate.add_argument("--bit-depth", type=_bit_depth, help="raw bit depth (default: the smallest holding the files' white level)")
     calibrate.add_argument("--no-progress", action="store_true", help="no progress bar")
     calibrate.set_defaults(func=_calibrate)
     return parser
@@ -193,6 +218,10 @@ def main(argv=None) -> int:
     except (ValueError, TypeError, OSError, ImportError) as error:  # ImportError: an extra is missing
         print(f"daynight-aug: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        resume = "; run the same command again to resume" if args.command == "render" else ""
+        print(f"daynight-aug: interrupted{resume}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
