@@ -68,10 +68,11 @@ def test_without_the_ray_extra_the_engine_names_it_and_writes_nothing(tmp_path, 
     for name in ("ray", "ray.data"):
         monkeypatch.setitem(sys.modules, name, None)  # import ray -> ImportError, as if not installed
     monkeypatch.delitem(sys.modules, "daynight_aug.integrations.ray", raising=False)
-    monkeypatch.delattr(daynight_aug.integrations, "ray", raising=False)
+    if "ray" in vars(daynight_aug.integrations):  # not getattr: that imports the submodule lazily
+        monkeypatch.delattr(daynight_aug.integrations, "ray")
     assert main(["render", str(source), str(tmp_path / "out"), "--engine", "ray", *ARGS]) == 2
     err = capsys.readouterr().err
-    assert "daynight_aug.integrations.ray needs Ray Data" in err and "pip install 'daynight-aug[ray]'" in err
+    assert "daynight_aug.integrations.ray needs Ray Data" in err and "pip install -e '.[ray]'" in err
     assert not (tmp_path / "out").exists()
 
 

@@ -242,3 +242,10 @@ def test_relative_folders_reach_the_ray_engine_as_absolute_paths(tmp_path, monke
     monkeypatch.chdir(tmp_path)
     render_folder("day", "night", pipeline(), progress=False, engine="ray")
     assert seen["i"] == tmp_path / "day" and seen["o"] == tmp_path / "night"
+
+
+def test_find_images_skips_hidden_folders_and_names_linked_ones(tmp_path):
+    src = make_tree(tmp_path / "day", names=["a.png", ".cache/b.png", "sub/c.png"], corrupt=False)
+    (src / "link").symlink_to(src / "sub")
+    with pytest.warns(UserWarning, match=r"input_dir: linked folder\(s\) not followed, their images are not rendered: link"):
+        assert find_images(src) == ["a.png", "sub/c.png"]

@@ -94,6 +94,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path, PurePosixPath
 
@@ -161,16 +162,21 @@ class RenderSummary:
 
 
 def find_images(input_dir) -> list[str]:
-    """Sorted relative POSIX paths of the images under ``input_dir`` (recursive)."""
+    """Sorted relative POSIX paths of the images under ``input_dir`` (recursive). Hidden files
+    and folders (names starting with ``.``) are skipped; linked folders are not followed (a
+    warning names them), linked files are read."""
     root = Path(input_dir)
     if not root.is_dir():
         raise ValueError(f"input_dir: not a folder: {str(root)!r}")
-    found = []
+    found, linked = [], []
     for folder, dirs, files in os.walk(root):
-        dirs.sort()
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        linked += [(Path(folder) / d).relative_to(root).as_posix() for d in dirs if (Path(folder) / d).is_symlink()]
         for name in files:
             if Path(name).suffix.lower() in IMAGE_SUFFIXES and not name.startswith("."):
                 found.append((Path(folder) / name).relative_to(root).as_posix())
+    if linked:
+        warnings.warn(f"input_dir: linked folder(s) not followed, their images are not rendered: {', '.join(linked)}", UserWarning, stacklevel=2)
     return sorted(found)
 
 

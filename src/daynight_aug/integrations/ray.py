@@ -34,7 +34,7 @@ import warnings
 
 import numpy as np
 
-from . import missing
+from . import missing, older_than
 from ..render import _build, _render_one
 
 MIN_VERSION = (2, 31)  # the lowest Ray tested here (NumPy 2); map_batches(concurrency=) needs 2.9
@@ -45,9 +45,9 @@ try:
 except ImportError as error:
     raise missing(
         "ray", "Ray Data (ray[data]>=2.31)",
-        "'ray[data]>=2.31' (or -e '.[ray]' in a checkout; pip install 'daynight-aug[ray]' once published)",
+        "'ray[data]>=2.31' (or, in a checkout of daynight-aug, pip install -e '.[ray]')",
     ) from error
-if tuple(int(part) for part in ray.__version__.split(".")[:2]) < MIN_VERSION:
+if older_than(ray.__version__, MIN_VERSION):
     raise missing("ray", f"Ray Data (ray[data]>=2.31, found {ray.__version__})", "-U 'ray[data]>=2.31'")
 
 __all__ = ["RenderImages", "image_rows", "render_todo"]
