@@ -302,8 +302,20 @@ def test_torchvision_depth_is_flipped_with_the_image_and_reaches_the_transform(t
 def test_torchvision_bad_depth_fails_early(tv):
     v2, tv_tensors, adapter = tv
     transform = adapter.DayToNight(make_pipeline(), intrinsics=default_intrinsics(H, W)[0])
-    with pytest.raises(ValueError, match="depth"):
+    with pytest.raises(ValueError, match=rf"depth: expected a Depth of shape .* matching the image, got \(1, {H}, {W + 1}\)"):
         transform(tv_tensors.Image(uint8_chw()), adapter.Depth(torch.ones(1, H, W + 1)))
+
+
+def test_torchvision_batched_depth_with_or_without_its_channel_gives_the_same_night(tv):
+    v2, tv_tensors, adapter = tv
+    depth, k = road_depth()
+    images = tv_tensors.Image(torch.stack([uint8_chw(0), uint8_chw(1)]))
+    nights = []
+    for shape in ((2, H, W), (2, 1, H, W)):
+        transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None, generator=torch.Generator().manual_seed(5))
+        night, _ = transform(images, adapter.Depth(torch.from_numpy(depth).expand(*shape).clone()))
+        nights.append(night)
+    assert torch.equal(nights[0], nights[1])
 
 
 INTEGER_DTYPES = [torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64, torch.uint16, torch.uint32, torch.uint64]

@@ -20,8 +20,8 @@ batch ``(B, 3, H, W)`` (one night per sample).
 
 Depth: wrap it as :class:`Depth` (a ``tv_tensors.Mask`` subclass, so every geometric v2
 transform resizes, crops and flips it with the image, nearest-neighbour), shape ``(H, W)``,
-``(1, H, W)`` or ``(B, 1, H, W)``; metres, or up to scale with ``camera_height``. It is returned
-unchanged. ``v2.ToDtype(torch.float32, scale=True)`` leaves it alone (a plain dtype converts images
+``(1, H, W)``, ``(B, H, W)`` or ``(B, 1, H, W)``; metres, or up to scale with ``camera_height``.
+It is returned unchanged. ``v2.ToDtype(torch.float32, scale=True)`` leaves it alone (a plain dtype converts images
 and videos only); a dict ``dtype`` must not convert it to an integer type. A plain tensor with the
 image's height and width beside the image is refused (``TypeError``): v2 transforms pass plain
 tensors through unmoved, so it would be a stale depth map.
@@ -76,7 +76,8 @@ __all__ = ["DayToNight", "Depth", "Intrinsics"]
 class Depth(tv_tensors.Mask):
     """A depth map that v2 transforms treat as a mask (kept aligned with the image).
 
-    Shape ``(H, W)``, ``(1, H, W)`` or ``(B, 1, H, W)``, floating point; metres or up to scale.
+    Shape ``(H, W)``, ``(1, H, W)``, ``(B, H, W)`` or ``(B, 1, H, W)``, floating point; metres or
+    up to scale.
     """
 
 
@@ -383,12 +384,16 @@ def _from_unit_float(image: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
 
 
 def _depth_batch(depth: torch.Tensor, batch: int, size) -> torch.Tensor:
-    """(H, W), (1, H, W) or (B, 1, H, W) -> (B, 1, H, W)."""
+    """(H, W), (1, H, W), (B, H, W) or (B, 1, H, W) -> (B, 1, H, W)."""
     h, w = size
+    given = tuple(depth.shape)
     if depth.ndim == 2:
         depth = depth[None, None]
     elif depth.ndim == 3:
-        depth = depth[None]
+        depth = depth[None] if given[0] == 1 else depth[:, None]  # (1, H, W) or (B, H, W)
     if depth.shape != (batch, 1, h, w):
-        raise ValueError(f"depth: expected a Depth of shape ({h}, {w}), (1, {h}, {w}) or ({batch}, 1, {h}, {w}) matching the image, got {tuple(depth.shape)}")
+        raise ValueError(
+            f"depth: expected a Depth of shape ({h}, {w}), (1, {h}, {w}), ({batch}, {h}, {w}) or ({batch}, 1, {h}, {w}) "
+            f"matching the image, got {given}"
+        )
     return depth
