@@ -1,5 +1,6 @@
 """Camera profiles: package data, lookup errors, user files, and the ELD sampler."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -161,6 +162,9 @@ def test_colour_bias_rows_at_their_own_gains_are_looked_up_by_the_nearest():
     assert at_gains.color_bias(camera, gain)[:, 0].tolist() == [1.0, 2.0, 2.0, 3.0]
     assert evenly.color_bias(camera, gain)[:, 0].tolist() == [1.0, 2.0, 3.0, 3.0]
     assert NoiseProfile.from_dict(base | {"color_bias_gains": [0.25, 3.5, 4.0]}).to_dict()["color_bias_gains"] == [0.25, 3.5, 4.0]
+    built = dataclasses.replace(NoiseProfile.from_dict(base), color_bias_gains=(1.0, 0.0))  # not through from_dict
+    with pytest.raises(ValueError, match=r"profile 'MyCam' has colour-bias gains \[1.0, 0.0\], expected one gain > 0 \(DN/e-\) per row \(3\)"):
+        ProfileTable([built]).color_bias(camera[:1], gain[:1])
 
 
 def test_every_built_in_profile_lies_within_the_bounds():

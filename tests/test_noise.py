@@ -188,6 +188,16 @@ def test_row_noise_is_one_offset_per_sensor_row_with_given_sigma():
         assert abs(v - scale[b].item() ** 2) < Z * scale[b].item() ** 2 * math.sqrt(2 / n)
 
 
+def test_row_noise_of_one_channel_frames_draws_rows_per_frame():
+    # (B, H, W): each of the B frames has rows of its own (B = 4 is not a packed mosaic)
+    n = 5_000
+    rows = F.row_noise(torch.zeros(4, n, 2), torch.tensor([1.0, 1.0, 2.0, 2.0]), [gen(s) for s in range(4)])[..., 0].double()
+    assert rows.shape == (4, n)
+    correlation = np.corrcoef(rows.numpy())
+    assert np.abs(correlation[~np.eye(4, dtype=bool)]).max() < Z / math.sqrt(n)
+    assert F.row_noise(torch.zeros(7, 3), 1.0, gen(1)).shape == (7, 3)
+
+
 def test_row_noise_of_a_packed_mosaic_follows_its_sensor_rows():
     # packed RGGB (unprocess.mosaic): R and Gr lie on sensor row 2y, Gb and B on 2y + 1
     n = 20_000

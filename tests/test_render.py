@@ -1,6 +1,7 @@
 """``daynight-aug render``: a night copy of a folder, resumable, replayable, worker-independent."""
 
 import hashlib
+import io
 import json
 
 import cv2
@@ -249,3 +250,14 @@ def test_find_images_skips_hidden_folders_and_names_linked_ones(tmp_path):
     (src / "link").symlink_to(src / "sub")
     with pytest.warns(UserWarning, match=r"input_dir: linked folder\(s\) not followed, their images are not rendered: link"):
         assert find_images(src) == ["a.png", "sub/c.png"]
+
+
+def test_an_input_unreadable_on_resume_is_reported_not_fatal(tmp_path):
+    src, out = tmp_path / "day", tmp_path / "night"
+    for i, name in enumerate(["a.png", "b.png"]):
+        save_image(src / name, day_image(i))
+    assert render_folder(src, out, pipeline(), progress=False).rendered == 2
+    (src / "a.png").unlink()
+    (src / "a.png").symlink_to(src / "gone.png")  # dangling: found, but cannot be read
+    summary = render_folder(src, out, pipeline(), progress=False, log=io.StringIO())
+    assert (summary.skipped, summary.rendered, [path for path, _ in summary.failed]) == (1, 0, ["a.png"])

@@ -148,7 +148,8 @@ outputs: OUTPUT_DIR/<relative path of each input> (same name, extension and form
                  re-renders any output exactly from them
 The key index is the image's position in the sorted list of relative paths, so results do not
 depend on --workers or --engine. Re-running resumes: images whose output and params line exist and
-whose input is unchanged (SHA-256) are skipped; images added since take the keys after the last one.
+whose input is unchanged (SHA-256) are skipped; an image added since takes its position, or a key
+after all recorded ones where a recorded image holds that position.
 A folder without pipeline.json that holds files the run would write is refused.
 Nothing is written outside OUTPUT_DIR: symbolic links inside it are never followed or replaced
 (such an image fails), and one render at a time may write into it.

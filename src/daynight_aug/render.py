@@ -7,7 +7,9 @@ Layout
 POSIX paths (plain string order) and renders image ``index`` of that list with the sample key
 ``(0, index)``: its night depends on the pipeline seed and its position only, never on the number
 of workers, on which worker renders it, or on the engine (this machine's processes, or Ray Data
-actors with ``engine="ray"``: :mod:`daynight_aug.integrations.ray`). Each output goes to ``OUTPUT_DIR/<relative path>``
+actors with ``engine="ray"``: :mod:`daynight_aug.integrations.ray`); an image added to the input
+folder after a run may take another key when the run resumes (see "Resuming" below). Each
+output goes to ``OUTPUT_DIR/<relative path>``
 (same folders, file name and extension; JPEG at OpenCV's default quality 95), written atomically
 by :func:`daynight_aug.io.save_image`.
 
@@ -591,11 +593,19 @@ def _plan(rels: list[str], done: dict, input_dir: Path, output_dir: Path, progre
                 spare += 1
             used.add(key)
             todo.append((key, rel))
-        elif (output_dir / rel).is_file() and line.get("source_sha256") == _sha256(input_dir / rel):
+        elif (output_dir / rel).is_file() and line.get("source_sha256") == _source_sha256(input_dir / rel):
             skipped += 1
         else:
             todo.append((key, rel))
     return todo, skipped
+
+
+def _source_sha256(path: Path) -> str | None:
+    """The input's SHA-256, None if it cannot be read (the render then reports the image)."""
+    try:
+        return _sha256(path)
+    except OSError:
+        return None
 
 
 def _key_index(line: dict) -> int | None:

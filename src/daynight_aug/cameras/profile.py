@@ -202,6 +202,12 @@ class ProfileTable:
             if any(len(row) != 4 for row in p.color_bias_dn):
                 lengths = sorted({len(r) for r in p.color_bias_dn})
                 raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {lengths} values, expected 4 (one per site)")
+            gains = p.color_bias_gains
+            if gains and (len(gains) != len(p.color_bias_dn) or not all(g > 0 for g in gains)):
+                raise ValueError(
+                    f"cameras: profile {p.name!r} has colour-bias gains {list(gains)}, expected one gain > 0 "
+                    f"(DN/e-) per row ({len(p.color_bias_dn)})"
+                )
         longest = max(1, *(len(p.color_bias_dn) for p in self.profiles))
         rows = torch.zeros((len(self.profiles), longest, 4), dtype=torch.float64)
         log_gains = torch.full((len(self.profiles), longest), math.inf, dtype=torch.float64)

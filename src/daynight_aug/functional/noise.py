@@ -340,10 +340,12 @@ def _read_noise(like: torch.Tensor, scale, tukey_lambda, generator: Generators) 
 def row_noise(like: torch.Tensor, scale, generator: Generators = None) -> torch.Tensor:
     """Row (banding) noise in DN: one ``N(0, scale)`` offset per sensor row (ELD Eq. 6).
 
-    ``like`` has shape ``(B, C, H, W)`` (or any ``(..., H, W)``); the returned tensor has the same
-    shape, constant along the last dimension. The offset belongs to the sensor row, so the
-    channels that sample one row share it (:func:`sensor_rows`): every channel of an RGB image,
-    and R with Gr, Gb with B of a 4-channel packed RGGB mosaic. ``scale`` (DN) is finite and >= 0.
+    ``like`` has shape ``(B, C, H, W)`` (or ``(..., C, H, W)``): the channels that sample one
+    sensor row share its offset (:func:`sensor_rows`), every channel of an RGB frame, and R
+    with Gr, Gb with B of a 4-channel packed RGGB mosaic. With fewer dimensions, ``(B, H, W)``
+    or ``(H, W)``, every leading index is a one-channel frame with rows of its own. The returned
+    tensor has ``like``'s shape, constant along the last dimension. ``scale`` (DN) is finite and
+    >= 0.
     """
     check_tensor(like, "like")
     if like.ndim < 2:
@@ -368,10 +370,12 @@ def sensor_rows(channels: int, height: int, device=None) -> tuple[torch.Tensor, 
 
 
 def _row_noise(like: torch.Tensor, scale, generator: Generators) -> torch.Tensor:
-    frame = like.reshape(-1, *like.shape[-3:]) if like.ndim >= 3 else like.reshape(1, 1, *like.shape)
-    index, count = sensor_rows(frame.shape[1], frame.shape[2], like.device)
-    rows = normal((*like.shape[:-3], count), generator, like.device, like.dtype)
-    offsets = rows[..., index].reshape(*like.shape[:-1], 1)
+    if like.ndim >= 4:  # (..., C, H, W): the channels of a frame share its sensor rows
+        index, count = sensor_rows(like.shape[-3], like.shape[-2], like.device)
+        offsets = normal((*like.shape[:-3], count), generator, like.device, like.dtype)[..., index]
+    else:  # (..., H, W): one-channel frames
+        offsets = normal(like.shape[:-1], generator, like.device, like.dtype)
+    offsets = offsets[..., None]
     return (offsets * per_sample(scale, offsets)).expand(like.shape)
 
 

@@ -61,7 +61,7 @@ except ImportError as error:
     raise missing("torchvision", "torchvision>=0.21 (transforms.v2)", "torchvision") from error
 
 # 0.21: the first release whose v2.Transform has the public make_params / transform hooks used here
-if older_than(torchvision.__version__, (0, 21)):
+if older_than(torchvision.__version__, (0, 21)) or not hasattr(v2.Transform, "make_params"):  # pre-releases
     raise missing("torchvision", f"torchvision>=0.21 (found {torchvision.__version__})", "-U torchvision")
 
 import torch

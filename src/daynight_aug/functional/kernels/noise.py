@@ -7,7 +7,8 @@ inversion below ``exact_below`` electrons, by a smaller code table than the torc
 short search of the float64 CDF table where it is ambiguous, the same counts; Gaussian above),
 read noise (Gaussian or Tukey lambda), row noise (one offset per sensor row,
 ``noise.sensor_rows``), an additive per-channel bias, rounding, gamma ISP out. Uniforms are the counter-based ones of :mod:`daynight_aug._rng`: element ``i`` of
-stream ``s`` of sample ``b`` (``i`` the flat index within the sample; rows ``c * H + y``).
+stream ``s`` of sample ``b``, ``i`` the flat index ``(c H + y) W + x`` within the sample for the
+shot and read streams, the sensor row for the row stream.
 """
 
 from __future__ import annotations
