@@ -28,6 +28,8 @@ def test_sampled_params_follow_the_paper_ranges():
     t = ImagingNoise()
     p = t.sample_params(20_000, gen(1))
     assert p.ratio.min() >= 100 and p.ratio.max() <= 300
+    # s_n ~ U(100, 300): mean 200, std 200 / sqrt(12) (a log-uniform s_n has mean 182)
+    assert abs(p.ratio.double().mean().item() - 200) < 5 * (200 / math.sqrt(12)) / math.sqrt(20_000)
     assert p.gain.min() >= 0.1 and p.gain.max() <= 1.0
     # log K ~ U(log 0.1, log 1): mean of log K is the midpoint, std (b - a) / sqrt(12)
     log_k = torch.log(p.gain.double())
@@ -116,13 +118,27 @@ def test_gamma_isp_round_trip_without_noise(seed, ratio, bit_depth):
     assert (dark_raw_to_rgb(raw, ratios, bit_depth) - x).abs().max() < 1e-4
 
 
+def test_gamma_isp_is_the_papers_formula():
+    # paper Sec. 3.4: R = s_bit I^(1/g_n) / s_n with g_n = 1/2.2 and s_bit = 2^b - 1, computed
+    # here in float64 without the library
+    x = torch.tensor([0.0, 1e-3, 0.05, 0.2, 0.5, 0.9, 1.0]).reshape(1, 1, 1, -1)
+    for bit_depth, ratio in ((14, 200.0), (12, 37.5), (8, 1.0)):
+        expected = (2.0**bit_depth - 1) * x.double() ** 2.2 / ratio
+        assert torch.allclose(rgb_to_dark_raw(x, ratio, bit_depth).double(), expected, rtol=1e-5, atol=1e-9)
+        raw = torch.tensor([0.0, 0.37, 3.0, 17.84, 80.0]).reshape(1, 1, 1, -1)
+        image = (raw.double() * ratio / (2.0**bit_depth - 1)).clamp(0, 1) ** (1 / 2.2)
+        # atol: black comes back as the pow floor, (1e-12) ** (1 / 2.2) = 3.5e-6
+        assert torch.allclose(dark_raw_to_rgb(raw, ratio, bit_depth).double(), image, rtol=1e-5, atol=4e-6)
+
+
 def test_noise_level_follows_the_photon_transfer_law_in_the_image():
-    """Mid-grey flat image, P only: the raw-domain variance of the output is K * R."""
+    """Mid-grey flat image, P only: the raw-domain variance of the output is K * R, with R and the
+    output's raw values from the paper's formula in float64 (not the library's ISP)."""
     t = ImagingNoise(noise="P", gain_range=(0.5, 0.5), ratio_range=(200, 200), cameras=["SonyA7S2"])
     x = torch.full((1, 3, 256, 256), 0.5)
     out = t(x, generator=gen(8))
-    raw_out = rgb_to_dark_raw(out, 200.0).double()
-    r = rgb_to_dark_raw(x, 200.0).double()[0, 0, 0, 0].item()
+    raw_out = 16383 * out.double() ** 2.2 / 200
+    r = 16383 * 0.5**2.2 / 200  # 17.84 DN
     n = raw_out.numel()
     assert abs(raw_out.mean().item() - r) < 5 * math.sqrt(0.5 * r / n)
     assert abs(raw_out.var().item() - 0.5 * r) < 5 * math.sqrt((0.5**3 * r + 2 * (0.5 * r) ** 2) / n)
@@ -135,8 +151,19 @@ def test_compositions_differ_as_expected():
     p = ImagingNoise(noise="P", cameras=["NikonD850"]).sample_params(1, gen(9))
     electrons = rgb_to_dark_raw(outs["P"], p.ratio) / p.gain
     assert torch.allclose(electrons, electrons.round(), atol=2e-2)
-    assert outs["P+TL"].std() > outs["TL"].std() * 0.99
-    assert len({o.std().item() for o in outs.values()}) == 4
+
+
+def test_shot_and_read_noise_add_up_as_independent_terms():
+    # on a raw frame, P+TL's noise is P's plus TL's element by element (the same counter streams)
+    # and the two are uncorrelated: |sample correlation| < Z / sqrt(n)
+    raw = torch.full((1, 3, 128, 128), 30.0)
+    record = ImagingNoise(cameras=["NikonD850"]).sample_params(1, gen(9))
+    noise = {n: ImagingNoise(noise=n, cameras=["NikonD850"]).add_noise(raw, record).double() - 30.0 for n in ["P", "TL", "P+TL"]}
+    assert torch.allclose(noise["P+TL"], noise["P"] + noise["TL"], atol=1e-3)
+    p, tl = noise["P"].reshape(-1), noise["TL"].reshape(-1)
+    correlation = torch.corrcoef(torch.stack([p, tl]))[0, 1].item()
+    assert abs(correlation) < Z / math.sqrt(p.numel())
+    assert p.var() > 0 and tl.var() > 0
 
 
 @pytest.mark.parametrize("noise", ["P+N", "P+TL"])
@@ -157,6 +184,19 @@ def test_photon_transfer_through_add_noise_has_slope_k_and_the_camera_read_varia
         se_variance = math.sqrt((centred.pow(4).mean().item() - variance**2) / n)
         assert abs(x.mean().item() - level) < Z * math.sqrt(variance / n)
         assert abs(variance - (gain * level + read_variance)) < Z * se_variance
+
+
+@pytest.mark.parametrize("gain", [0.3, 2.0])
+def test_row_noise_has_the_drawn_sigma(gain):
+    # flat raw frame, Gaussian read + row noise: a row's mean is its offset plus the mean of W read
+    # values, so Var(row means) = sigma_row^2 + sigma_read^2 / W; over H rows its SE is that
+    # times sqrt(2 / (H - 1)) (Gaussian row means): Z of them is 5.5 % at H = 16384
+    t = ImagingNoise(noise="N", row=True, gain_range=(gain, gain), cameras=["SonyA7S2"])
+    p = t.sample_params(1, gen(12))
+    h, w = 16384, 16
+    rows = t.add_noise(torch.zeros(1, 1, h, w), p).double()[0, 0].mean(-1)
+    expected = p.row_scale.item() ** 2 + p.gaussian_scale.item() ** 2 / w
+    assert abs(rows.var().item() - expected) < Z * expected * math.sqrt(2 / (h - 1))
 
 
 def test_row_noise_adds_row_structure():
@@ -218,6 +258,7 @@ def test_an_input_that_requires_grad_takes_the_torch_path_and_passes_gradients()
     p = t.sample_params(2, gen(31))
     y = x.clone().requires_grad_(True)
     out = t.apply(y, p)
-    assert (out.detach() - t.apply(x, p)).abs().max() <= 1e-4  # the torch path: the kernel's night
+    # the torch path: the kernel's night to the stated tolerance (tests/test_kernels.py)
+    assert ((out.detach() - t.apply(x, p)).abs() > 1e-4).double().mean() <= 5e-4
     out.sum().backward()
     assert y.grad is not None and torch.isfinite(y.grad).all() and y.grad.abs().sum() > 0

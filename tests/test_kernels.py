@@ -112,8 +112,20 @@ def torch_path(t, x, p, monkeypatch):
         return t.apply(x, p)
 
 
+# The stated tolerance of the fused kernel against the torch path, on images: |delta| <= 1e-4 on
+# all but FLIP_SHARE of the elements, and >= 99.9 % identical 8-bit values. The kernel's gamma
+# ISP (fastmath log/exp, within 4e-7 of libm) gives a Poisson mean a few ulps off the torch
+# path's; where a uniform lies within that of a CDF step the count differs by one, and with
+# quantisation a value at a .5 tie rounds the other way. Measured over 40 seeds of 2 x 3 x 64 x 96
+# per configuration (noise P, TL, P+TL; with and without row noise and quantisation): at most
+# 41 of 1,474,560 elements (2.8e-5) beyond 1e-4, at least 99.992 % identical 8-bit values. On
+# raw frames the counts are equal (test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes).
+FLIP_SHARE = 5e-4  # 18x the measured share
+
+
 def assert_close(a, b):
-    assert (a - b).abs().max() <= 1e-4
+    flipped = ((a - b).abs() > 1e-4).double().mean().item()
+    assert flipped <= FLIP_SHARE, f"{flipped:.2e} of the elements differ by more than 1e-4"
     assert ((a * 255).round() == (b * 255).round()).double().mean() >= 0.999
 
 
@@ -121,10 +133,13 @@ def assert_close(a, b):
 @pytest.mark.parametrize("row, quantize", [(False, False), (True, True)])
 def test_cpu_kernel_equals_the_torch_path(noise, row, quantize, monkeypatch):
     t = ImagingNoise(noise=noise, row=row, quantize=quantize, ratio_range=(1.0, 300.0))
-    x = image()
-    p = t.sample_params(2, gen(1))
     assert kernels.enabled()
-    assert_close(t.apply(x, p), torch_path(t, x, p, monkeypatch))
+    kernel, reference = [], []
+    for seed in range(6):  # one seed would pass or fail by its luck with the rare flips
+        x, p = image(seed=seed), t.sample_params(2, gen(seed))
+        kernel.append(t.apply(x, p))
+        reference.append(torch_path(t, x, p, monkeypatch))
+    assert_close(torch.stack(kernel), torch.stack(reference))
 
 
 def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypatch):
