@@ -106,12 +106,29 @@ def test_cct_colours_from_colour_science():
     assert sodium[0] == 1 and 0.2 < sodium[1] < 0.3 and sodium[2] < 0.05  # reference: ~(1, 0.25, 0)
 
 
-def test_blur_preserves_energy_and_respects_sigma():
-    light = blob_bank(size=64)[0][None].repeat(2, 1, 1, 1)
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])  # the CPU (OpenCV) and kornia paths
+def test_blur_preserves_energy_and_respects_sigma(dtype):
+    light = blob_bank(size=64)[0][None].repeat(2, 1, 1, 1).to(dtype)
     out = fn.blur_light_source(light, torch.tensor([0.1, 3.0]), max_sigma=3.0)
     assert torch.allclose(out.sum((1, 2, 3)), light.sum((1, 2, 3)), rtol=1e-3)
     assert torch.allclose(out[0], light[0], atol=1e-4)  # sigma 0.1 px is (numerically) no blur
     assert out[1].max() < light[1].max()
+    # a centred impulse blurs into the kernel itself: its second moment per axis is the variance
+    # of the discrete taps (2.25 at sigma 1.5; 8.85, not 9, at sigma 3: cut at 3 sigma)
+    sigma, side, taps = (1.5, 3.0), 33, 2 * math.ceil(3 * 3.0) + 1
+    impulse = torch.zeros(2, 3, side, side, dtype=dtype)
+    impulse[:, :, side // 2, side // 2] = 1
+    out = fn.blur_light_source(impulse, torch.tensor(sigma), max_sigma=3.0).double()
+    x = torch.arange(side, dtype=torch.float64) - side // 2
+    for i, s in enumerate(sigma):
+        kernel = torch.from_numpy(fn.gaussian_taps(s, taps).astype(np.float64))
+        offsets = torch.arange(len(kernel), dtype=torch.float64) - len(kernel) // 2
+        expected = float((kernel * offsets**2).sum() / kernel.sum())
+        mass = out[i].sum()
+        var_y = float((out[i].sum((0, 2)) * x**2).sum() / mass)
+        var_x = float((out[i].sum((0, 1)) * x**2).sum() / mass)
+        # float32 taps and sums: measured within 1e-8 of the taps' variance
+        assert var_y == pytest.approx(expected, rel=1e-4) and var_x == pytest.approx(expected, rel=1e-4), s
 
 
 def test_sampled_params_follow_the_paper():
@@ -126,7 +143,17 @@ def test_sampled_params_follow_the_paper():
     assert torch.equal(p.light_count, expected_count)  # paper Eq. 3
     assert p.light_count.max() == bp.max_lights == 4
     assert p.darken.min() >= 0.4 and p.darken.max() <= 1 and p.gamma.min() >= 1.8 and p.gamma.max() <= 2.2
-    assert p.brightness.min() >= 1 and p.brightness.max() <= 3 and p.blur_sigma.max() <= 3
+    assert p.brightness.min() >= 1 and p.brightness.max() <= 3 and p.blur_sigma.min() >= 0.1 and p.blur_sigma.max() <= 3
+    # sample means within Z = 5 standard errors sd / sqrt(n) of the distributions drawn:
+    # log U on [a, b]: mean (b - a) / ln(b / a), E[x^2] = (b^2 - a^2) / (2 ln(b / a));
+    # U(a, b): mean (a + b) / 2, sd (b - a) / sqrt(12)
+    a, b = 0.5, 2.0
+    mean = (b - a) / math.log(b / a)  # 1.082
+    sd = math.sqrt((b * b - a * a) / (2 * math.log(b / a)) - mean**2)  # 0.426
+    assert abs(p.intensity.double().mean().item() - mean) < 5 * sd / math.sqrt(n)
+    for field, (a, b) in {"darken": (0.4, 1.0), "gamma": (1.8, 2.2), "brightness": (1.0, 3.0), "blur_sigma": (0.1, 3.0)}.items():
+        sample_mean = getattr(p, field).double().mean().item()
+        assert abs(sample_mean - (a + b) / 2) < 5 * (b - a) / math.sqrt(12 * n), field
     assert p.light_xy.min() >= 0 and p.light_xy.max() < 1
     assert abs(p.flip.double().mean().item() - 0.5) < 5 * math.sqrt(0.25 / n)
     assert not p.tinted.any()  # colour="image" keeps the light's own colour
@@ -165,8 +192,10 @@ def test_params_json_round_trip_replays():
 
 @pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.float64])
 def test_dtypes(dtype):
-    out = BrightnessPeak(blob_bank())(torch.rand(2, 3, 16, 16).to(dtype), generator=gen(11))
-    assert out.dtype == dtype
+    x = torch.rand(2, 3, 16, 16, generator=gen(12)).to(dtype)
+    out = BrightnessPeak(blob_bank())(x, generator=gen(11))
+    assert out.dtype == dtype and out.shape == x.shape
+    assert torch.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
 
 
 def test_errors():

@@ -402,16 +402,39 @@ def noisy_ground(seed=0, height=128, width=384, pitch=5.0, roll=2.0, noise=0.01,
     return (metric * unknown).float(), metric.float(), k.float()
 
 
-def test_camera_height_recovered_to_one_percent():
+def height_standard_error(metric, k, up, noise=0.01, max_angle_deg=10.0):
+    """Relative standard error of the fitted camera height of ``noisy_ground``. Depth noise
+    along the ray moves every ground point off the plane by ``noise * H``; the estimate is the
+    fitted plane's offset at the camera, the least-squares intercept over the fitted pixels'
+    in-plane coordinates (leverage ``c00``), plus the median-minus-mean of the residuals
+    (variance ``(pi / 2 - 1) / N``). Fitted pixels: the stride's grid, valid depth, normal
+    (from the noisy depth) within ``max_angle_deg`` of ``up`` (~3,560 of 8,410 here)."""
+    h, w = metric.shape[-2:]
+    step = geometry._fit_step(h, w, geometry.GROUND_FIT_PIXELS)
+    normals, valid = depth_to_normals_and_mask(metric, k)
+    facing = (normals[0].double() * up[:, None, None]).sum(0) >= math.cos(math.radians(max_angle_deg))
+    fitted = torch.zeros(h, w, dtype=torch.bool)
+    fitted[(step - 1) // 2 :: step, (step - 1) // 2 :: step] = True
+    fitted &= facing & valid[0, 0] & torch.isfinite(metric[0, 0])
+    points = rays(k, h, w)[:, fitted] * metric[0, 0][fitted].double()
+    e1 = torch.linalg.cross(up, torch.tensor([0.0, 0.0, 1.0], dtype=F64))
+    e1 = e1 / e1.norm()
+    design = torch.stack([torch.ones(points.shape[1], dtype=F64), e1 @ points, torch.linalg.cross(up, e1) @ points], 1)
+    c00 = torch.linalg.inv(design.T @ design)[0, 0].item()
+    return noise * math.sqrt(c00 + (math.pi / 2 - 1) / points.shape[1])
+
+
+def test_camera_height_recovered_to_five_standard_errors():
+    up = rotation(5.0, 2.0) @ torch.tensor([0.0, -1.0, 0.0], dtype=F64)  # noisy_ground's defaults
     for seed in range(3):
         relative, metric, k = noisy_ground(seed)
         scale, fallback, est = ground_scale(relative, k, camera_height=1.65)
         assert not fallback.item()
-        assert abs(est.item() / (1.65 * 0.37) - 1) < 0.01
-        assert abs(scale.item() * 0.37 - 1) < 0.01
-        ratio = (relative * scale) / metric
-        good = torch.isfinite(ratio)
-        assert (ratio[good] - 1).abs().max() < 0.01
+        # Z = 5 standard errors: 5 * 3.2e-4 = 1.6e-3 (measured sd 2.8e-4 over 30 seeds, no bias:
+        # 4e-8 without noise); float32 depth adds ~1e-7
+        tolerance = 5 * height_standard_error(metric, k, up)
+        assert abs(est.item() / (1.65 * 0.37) - 1) < tolerance
+        assert abs(scale.item() * 0.37 - 1) < tolerance
 
 
 def test_scale_is_equivariant_and_camera_height_is_per_sample():

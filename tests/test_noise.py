@@ -132,7 +132,7 @@ def test_photon_transfer_law(quantized):
     """var = K * mean + sigma_read^2 (+ 1/12 DN^2 with quantisation) on flat fields."""
     gain, sigma, n = 0.6, 3.0, 262_144
     extra = 1 / 12 if quantized else 0.0
-    means, variances = [], []
+    means, variances, errors = [], [], []
     for level, raw in enumerate([0.0, 4.0, 30.0, 120.0, 900.0]):
         frames = []
         for rep in range(2):
@@ -144,12 +144,16 @@ def test_photon_transfer_law(quantized):
         expected = gain * raw + sigma**2 + extra
         # variance of the pair estimator: ~ (kappa4 + 2 var^2) / n with kappa4 = K^4 * lam (shot)
         kappa4 = gain**3 * raw if raw / gain < EXACT_POISSON_BELOW else 0.0
-        assert abs(mean - raw) < Z * math.sqrt(expected / n) + 0.5 * quantized / math.sqrt(n)
-        assert abs(var - expected) < Z * math.sqrt((kappa4 + 2 * expected**2) / n)
-        means.append(mean), variances.append(var)
-    slope, intercept = np.polyfit(means, variances, 1)
-    assert slope == pytest.approx(gain, rel=0.03)
-    assert intercept == pytest.approx(sigma**2 + extra, rel=0.03)
+        # rounding biases no mean here: every level has sd >= 3 DN (Sheppard's correction)
+        assert abs(mean - raw) < Z * math.sqrt(expected / n)
+        error = math.sqrt((kappa4 + 2 * expected**2) / n)
+        assert abs(var - expected) < Z * error
+        # each point's error off the line: its variance's, and its mean's times the slope
+        means.append(mean), variances.append(var), errors.append(math.sqrt(error**2 + gain**2 * expected / n))
+    # the line fitted with weights 1 / error: its covariance gives the standard errors
+    (slope, intercept), cov = np.polyfit(means, variances, 1, w=1 / np.array(errors), cov="unscaled")
+    assert abs(slope - gain) < Z * math.sqrt(cov[0, 0])
+    assert abs(intercept - (sigma**2 + extra)) < Z * math.sqrt(cov[1, 1])
 
 
 @pytest.mark.parametrize("lam", [-0.2428, -0.1, 0.0, 0.0571, 0.2])

@@ -94,7 +94,6 @@ def test_airy_first_dark_ring():
     p = psf(circular_aperture(n, a))
     expected = AIRY_FIRST_ZERO * n / (2 * a)  # 19.515 px
     measured = first_dark_ring_radius(p, expected)
-    assert abs(measured - expected) < 0.5
     assert abs(measured - expected) < 0.1  # measured 19.538: the pupil is anti-aliased
 
 

@@ -59,12 +59,13 @@ def test_specular_peaks_at_the_mirror_direction():
 
 
 def test_invalid_pixels_get_nothing_and_output_is_finite():
-    points = torch.rand(1, 3, 4, 4, dtype=torch.float64) + torch.tensor([0, 0, 2.0], dtype=torch.float64).reshape(1, 3, 1, 1)
+    g = torch.Generator().manual_seed(0)
+    points = torch.rand(1, 3, 4, 4, dtype=torch.float64, generator=g) + torch.tensor([0, 0, 2.0], dtype=torch.float64).reshape(1, 3, 1, 1)
     points[0, :, 1, 1] = math.nan
     normals = torch.zeros(1, 3, 4, 4, dtype=torch.float64)
     normals[:, 2] = -1
     normals[0, :, 2, 2] = 0  # undefined normal
-    kd, ks = coarse_material(torch.rand(1, 3, 4, 4, dtype=torch.float64))
+    kd, ks = coarse_material(torch.rand(1, 3, 4, 4, dtype=torch.float64, generator=g))
     out = phong_reflections(points, normals, kd, ks, torch.tensor([[[0.0, 0.0, 1.0]]], dtype=torch.float64),
                             torch.ones(1, 1, 3, dtype=torch.float64), torch.ones(1, 1, dtype=torch.bool), 1.0)
     assert torch.isfinite(out).all()

@@ -237,11 +237,14 @@ def test_gains_ranges_and_distribution():
     lo, hi = BRIGHTNESS_NORMAL_CLAMP
     assert ((p.brightness_gain >= 1 / hi - 1e-6) & (p.brightness_gain <= 1 / lo + 1e-6)).all()
     n = 1 / p.brightness_gain.double()
-    # N(0.8, 0.1): standard errors 7e-4 (mean) and 5e-4 (std) at this size
-    assert n.mean().item() == pytest.approx(0.8, abs=0.005)
-    assert n.std().item() == pytest.approx(0.1, abs=0.005)
-    assert p.red_gain.mean().item() == pytest.approx(2.15, abs=0.01)
-    assert p.blue_gain.mean().item() == pytest.approx(1.7, abs=0.01)
+    # Z = 5 standard errors at size 20000 (the clamp at 5 and 7 sd changes neither statistic):
+    # N(0.8, 0.1): mean 5 * 0.1 / sqrt(20000) = 0.0035, std 5 * 0.1 / sqrt(2 * 20000) = 0.0025;
+    # U(a, b) mean: 5 * (b - a) / sqrt(12 * 20000): red 5 * 0.5 / 490 = 0.0051, blue 5 * 0.4 / 490 = 0.0041
+    z, size = 5.0, 20000
+    assert n.mean().item() == pytest.approx(0.8, abs=z * 0.1 / math.sqrt(size))
+    assert n.std().item() == pytest.approx(0.1, abs=z * 0.1 / math.sqrt(2 * size))
+    assert p.red_gain.mean().item() == pytest.approx(2.15, abs=z * 0.5 / math.sqrt(12 * size))
+    assert p.blue_gain.mean().item() == pytest.approx(1.7, abs=z * 0.4 / math.sqrt(12 * size))
 
 
 def test_sampler_determinism_and_no_global_rng():
