@@ -344,8 +344,21 @@ def read_only(monkeypatch):
         if not path.is_dir():
             refuse()
 
-    monkeypatch.setattr(procedural_module.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(procedural_module, "_create", refuse)
     monkeypatch.setattr(procedural_module.Path, "mkdir", mkdir)
+
+
+def test_procedural_cache_files_follow_the_umask_and_pupil_typos_fail_at_once(tmp_path):
+    # mkstemp's 0o600 left a cache built by one user (e.g. root in an image) unreadable to others
+    old = os.umask(0o022)
+    try:
+        bank = ProceduralBank(count=1, cache_dir=tmp_path, progress=False, **TINY)
+        bank[0]
+    finally:
+        os.umask(old)
+    assert (bank.path(0).stat().st_mode & 0o777) == 0o644
+    with pytest.raises(TypeError, match=r"pupil_kwargs must be a dict of random_pupil keywords.*got \{'defocus_sd': 5\}"):
+        ProceduralBank(count=1, cache_dir=tmp_path, progress=False, lazy=True, pupil_kwargs={"defocus_sd": 5})
 
 
 @pytest.mark.parametrize("damage", ["corrupt", "missing"])

@@ -210,8 +210,8 @@ def test_nuscenes_night_reads_the_rnw_layout(tmp_path):
     ds = datasets.nuscenes_night(tmp_path, height=32, width=96)
     sample = ds[0]
     assert ds.max_depth == 60 and sample["image"].shape == (3, 32, 96)
-    # centre crop 1536x512 of 1600x900, scaled: 154 x 51 of 160 x 90
-    np.testing.assert_array_equal(sample["depth"][0].numpy(), gt[19:70, 3:157])
+    # centre crop 1536x768 of 1600x900 (the paper's test-time pre-crop), scaled: 154 x 77 of 160 x 90
+    np.testing.assert_array_equal(sample["depth"][0].numpy(), gt[6:83, 3:157])
 
 
 def test_kitti_raw_reads_split_files_and_scales_intrinsics(tmp_path):
@@ -234,3 +234,14 @@ def test_a_synthetic_sequence_needs_three_frames():
     with pytest.raises(ValueError, match=r"frames: expected an integer >= 3 \(a target between two sources\), got 2"):
         datasets.SyntheticSequence(frames=2, height=SIZE[0], width=SIZE[1])
     assert len(datasets.SyntheticSequence(frames=3, height=SIZE[0], width=SIZE[1])) == 1
+
+
+def test_the_held_out_synthetic_stretch_has_boxes_of_its_own():
+    # boxes used to stand only along the first 100 m: frames 400+ (z = 200 m) showed none
+    train = datasets.SyntheticSequence(frames=4, height=SIZE[0], width=SIZE[1])
+    held_out = datasets.SyntheticSequence(frames=4, height=SIZE[0], width=SIZE[1], first_frame=evaluation.SYNTHETIC_TEST_FIRST_FRAME)
+    nowhere = torch.tensor([[1e4, 0.0, 1e6, 1e4 + 1, datasets.CAMERA_HEIGHT, 1e6 + 1]])  # one box out of sight
+    road = datasets.render_synthetic(evaluation.SYNTHETIC_TEST_FIRST_FRAME, held_out.K, held_out.size, nowhere)[1]
+    on_boxes = (held_out.depths[0] < road - 1e-3).double().mean().item()  # nearer than the bare road: a box
+    assert on_boxes > 0.05
+    assert not torch.equal(held_out.images[0], train.images[0])

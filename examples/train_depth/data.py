@@ -63,14 +63,15 @@ def check_size(height: int, width: int) -> tuple[int, int]:
 # -- synthetic sequences -----------------------------------------------------------------------
 
 
-def synthetic_boxes(seed: int = 0, count: int = 40) -> torch.Tensor:
+def synthetic_boxes(seed: int = 0, count: int = 40, z_start: float = 0.0) -> torch.Tensor:
     """``(count, 6)`` axis-aligned boxes ``(x0, y0, z0, x1, y1, z1)`` in metres standing on the
-    ground (y = CAMERA_HEIGHT, y down) on both sides of a road along z."""
+    ground (y = CAMERA_HEIGHT, y down) on both sides of a road along z, from ``z_start + 4`` to
+    ``z_start + 94`` m."""
     g = torch.Generator().manual_seed(seed)
     side = torch.where(torch.rand(count, generator=g) < 0.5, -1.0, 1.0)
     x0 = side * (2.5 + 4 * torch.rand(count, generator=g))
     width = 1 + 2 * torch.rand(count, generator=g)
-    z0 = 4 + 90 * torch.rand(count, generator=g)
+    z0 = z_start + 4 + 90 * torch.rand(count, generator=g)
     length = 1 + 4 * torch.rand(count, generator=g)
     height = 1 + 4 * torch.rand(count, generator=g)
     x_lo = torch.minimum(x0, x0 + side * width)
@@ -141,7 +142,9 @@ class SyntheticSequence(torch.utils.data.Dataset):
     """A textured road with boxes filmed along :func:`synthetic_camera`'s path, exact depth.
 
     ``frames`` frames are rendered once; sample ``i`` is frame ``i + 1`` with frames ``i`` and
-    ``i + 2`` as sources. ``first_frame`` shifts the path (a held-out stretch for evaluation).
+    ``i + 2`` as sources. ``first_frame`` shifts the path (a held-out stretch for evaluation);
+    the boxes stand along the sequence's own stretch of road (the camera moves 0.5 m a frame),
+    drawn from ``seed + first_frame``, so a held-out stretch has a layout of its own.
     """
 
     def __init__(self, frames: int = 24, height: int = 64, width: int = 192, seed: int = 0, first_frame: int = 0):
@@ -149,7 +152,8 @@ class SyntheticSequence(torch.utils.data.Dataset):
             raise ValueError(f"frames: expected an integer >= 3 (a target between two sources), got {frames!r}")
         self.size = check_size(height, width)
         self.K = synthetic_intrinsics(self.size)
-        boxes = synthetic_boxes(seed)
+        _, start = synthetic_camera(first_frame)
+        boxes = synthetic_boxes(seed + first_frame, z_start=float(start[2]))
         rendered = [render_synthetic(first_frame + t, self.K, self.size, boxes) for t in range(frames)]
         self.images = torch.stack([r[0] for r in rendered])
         self.depths = torch.stack([r[1] for r in rendered])
@@ -375,10 +379,11 @@ def robotcar_night(root, split_file=None, height: int = 256, width: int = 768) -
 
 
 def nuscenes_crop(array: np.ndarray) -> np.ndarray:
-    """The pre-crop for nuScenes (paper appendix: centre crop of the 1600x900 frames to
-    1536x512), scaled to the array's own size."""
+    """The pre-crop for nuScenes before testing (the paper's appendix "Pre-crop of nuScenes and
+    Oxford RobotCar": centre crop of the 1600x900 frames to 1536x768), scaled to the array's own
+    size. (Its 512x1536 crop is for the K to N-N image-transfer training, not for testing.)"""
     h, w = array.shape[:2]
-    ch, cw = round(h * 512 / 900), round(w * 1536 / 1600)
+    ch, cw = round(h * 768 / 900), round(w * 1536 / 1600)
     top, left = (h - ch) // 2, (w - cw) // 2
     return array[top:top + ch, left:left + cw]
 

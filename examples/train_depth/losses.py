@@ -27,7 +27,8 @@ def warp(source: torch.Tensor, depth: torch.Tensor, source_T_target: torch.Tenso
 
     Target pixels are back-projected with ``k_target`` and ``depth``, moved by the ``(B, 4, 4)``
     ``source_T_target`` and projected with ``k_source`` (default: the same camera), then the
-    source is sampled bilinearly (zeros outside).
+    source is sampled bilinearly; outside it, its border pixels repeat (monodepth2's
+    ``padding_mode="border"``: a pixel that left the frame is compared with its edge, not black).
     """
     k_source = k_target if k_source is None else k_source
     points = kornia.geometry.depth.depth_to_3d_v2(depth[:, 0], k_target)  # (B, H, W, 3)
@@ -35,7 +36,7 @@ def warp(source: torch.Tensor, depth: torch.Tensor, source_T_target: torch.Tenso
     pixels = kornia.geometry.camera.project_points(points, k_source[:, None, None])
     h, w = depth.shape[-2:]
     grid = kornia.geometry.conversions.normalize_pixel_coordinates(pixels, h, w)
-    return torch.nn.functional.grid_sample(source, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return torch.nn.functional.grid_sample(source, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = SSIM_WEIGHT) -> torch.Tensor:

@@ -34,7 +34,7 @@ import hashlib
 import inspect
 import json
 import os
-import tempfile
+import secrets
 import time
 import warnings
 from pathlib import Path
@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..optics import render_light_source
+from ..optics import random_pupil, render_light_source
 from .base import LightSourceBank
 
 __all__ = ["FORMAT_VERSION", "ProceduralBank", "default_cache_dir"]
@@ -62,6 +62,7 @@ _RENDER_KEYWORDS = frozenset(inspect.signature(render_light_source).parameters) 
     "size",
     "return_params",
 }
+_PUPIL_KEYWORDS = frozenset(inspect.signature(random_pupil).parameters) - {"n", "rng"}
 _STALE_TEMP_SECONDS = 3600.0
 
 
@@ -88,12 +89,20 @@ def _json_default(value):
 
 
 def _normalise_render_kwargs(render_kwargs: dict) -> dict:
-    """Check names and return the kwargs as plain JSON data (tuples become lists)."""
+    """Check names (``pupil_kwargs``' too) and return the kwargs as plain JSON data (tuples
+    become lists): a typo fails here, not at the first render (which a lazy bank defers)."""
     unknown = sorted(set(render_kwargs) - _RENDER_KEYWORDS)
     if unknown:
         raise TypeError(
             f"ProceduralBank: unknown render_light_source keyword(s) {unknown}; "
             f"expected some of {sorted(_RENDER_KEYWORDS)}"
+        )
+    pupil = render_kwargs.get("pupil_kwargs") or {}
+    unknown = sorted(set(pupil) - _PUPIL_KEYWORDS) if isinstance(pupil, dict) else None
+    if unknown is None or unknown:
+        raise TypeError(
+            f"ProceduralBank: pupil_kwargs must be a dict of random_pupil keywords, some of "
+            f"{sorted(_PUPIL_KEYWORDS)}; got {pupil!r}"
         )
     normalised = {}
     for key in sorted(render_kwargs):
@@ -117,11 +126,20 @@ def _check_int(value, name: str, low: int) -> int:
     return int(value)
 
 
+def _create(path: Path):
+    """A new file opened for binary writing (``FileExistsError`` if ``path`` exists)."""
+    return open(path, "xb")
+
+
 def _write_atomic(path: Path, write) -> None:
-    """Call ``write(file)`` on a temporary file next to ``path``, then move it onto ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """Call ``write(file)`` on a temporary file next to ``path``, then move it onto ``path``.
+
+    The file is created by ``open`` (mode ``0o666`` less the umask, as any new file), not by
+    ``mkstemp``, whose ``0o600`` would leave a cache shared between users unreadable to them.
+    """
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp"
     try:
-        with os.fdopen(fd, "wb") as f:
+        with _create(tmp) as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
