@@ -281,7 +281,8 @@ class DayToNight(v2.Transform):
                 raise TypeError(
                     f"depth: got a plain tensor of shape {tuple(x.shape)} beside the {size[0]}x{size[1]} image; "
                     "v2 transforms pass plain tensors through unmoved and DayToNight would ignore it: wrap a depth "
-                    "map as daynight_aug.integrations.torchvision.Depth (a mask as tv_tensors.Mask)"
+                    "map as daynight_aug.integrations.torchvision.Depth (a mask as tv_tensors.Mask, a second image "
+                    "as tv_tensors.Image)"
                 )
             if isinstance(x, Intrinsics) and tuple(x.canvas_size) != size:
                 raise ValueError(
