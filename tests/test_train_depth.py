@@ -18,6 +18,7 @@ from synthetic import blob_bank
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "train_depth"))
 
+import augment  # noqa: E402
 import data as datasets  # noqa: E402
 import evaluate as evaluation  # noqa: E402
 import trainer as trainer_module  # noqa: E402
@@ -25,6 +26,7 @@ from metrics import depth_metrics  # noqa: E402
 from options import Options  # noqa: E402
 
 SIZE = (32, 96)
+Z = 5.0  # tolerance in standard errors
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +39,7 @@ def tiny_pipeline():
 
 
 def make_trainer(tmp_path, dataset, pipeline=None, **kw):
+    kw = {"augment": False} | kw  # the spies below compare frames; augmentation has tests of its own
     opts = Options(data="synthetic", out=str(tmp_path), height=SIZE[0], width=SIZE[1], batch_size=2,
                    compensation_start=0, progress=False, **kw)
     return trainer_module.Trainer(opts, dataset=dataset, pipeline=pipeline or tiny_pipeline())
@@ -245,3 +248,54 @@ def test_the_held_out_synthetic_stretch_has_boxes_of_its_own():
     on_boxes = (held_out.depths[0] < road - 1e-3).double().mean().item()  # nearer than the bare road: a box
     assert on_boxes > 0.05
     assert not torch.equal(held_out.images[0], train.images[0])
+
+
+# -- augmentation ------------------------------------------------------------------------------
+
+
+def test_a_flipped_sample_is_the_mirrored_scene_seen_by_the_mirrored_camera():
+    # warping the mirrored source with the mirrored camera, depth and pose gives the mirror of the
+    # original warp (the stereo pair: real depth, two cameras, a known pose)
+    sample = datasets.StereoPair(64, 96)[0]
+    depth = datasets.StereoPair(64, 96).depth.clamp(min=0.1)[None]
+
+    def warp(s, d):
+        return trainer_module.losses.warp(s["sources"][0][None], d, s["pose"][0][None], s["K"][None], s["K_source"][0][None])
+
+    mirrored = augment.flip_sample(sample)
+    assert torch.allclose(warp(mirrored, depth.flip(-1)), warp(sample, depth).flip(-1), atol=1e-4)  # float rounding: 1.4e-5
+    assert torch.equal(mirrored["target"], sample["target"].flip(-1))
+    assert mirrored["K"][0, 2] == pytest.approx(95 - sample["K"][0, 2].item())
+    # flipping the image alone (camera unchanged) is not the same scene
+    wrong = dict(mirrored, K=sample["K"], K_source=sample["K_source"], pose=sample["pose"])
+    assert not torch.allclose(warp(wrong, depth.flip(-1)), warp(sample, depth).flip(-1), atol=1e-3)
+
+
+def test_augmentation_is_drawn_per_key_with_monodepth2s_probabilities_and_ranges():
+    n = 4000
+    drawn = [augment.draws(0, 0, i) for i in range(n)]
+    assert drawn[7] == augment.draws(0, 0, 7) and drawn[7] != augment.draws(0, 1, 7)
+    for share in (np.mean([d["flip"] for d in drawn]), np.mean([d["jitter"] is not None for d in drawn])):
+        assert abs(share - 0.5) < Z * math.sqrt(0.25 / n)
+    jitters = [d["jitter"] for d in drawn if d["jitter"] is not None]
+    for key, low, high in (("brightness", 0.8, 1.2), ("contrast", 0.8, 1.2), ("saturation", 0.8, 1.2), ("hue", -0.1, 0.1)):
+        values = np.array([j[key] for j in jitters])
+        assert values.min() >= low and values.max() <= high
+        assert abs(values.mean() - (low + high) / 2) < Z * (high - low) / math.sqrt(12 * len(values))
+    assert all(sorted(j["order"]) == [0, 1, 2, 3] for j in jitters)
+
+
+def test_jitter_reaches_the_networks_and_not_the_loss(tmp_path, tiny_sequence, monkeypatch):
+    trainer = make_trainer(tmp_path, tiny_sequence, augment=True, compensation=False)
+    seen = {"depth_net": [], "loss_target": [], "icn": []}
+    trainer.depth.register_forward_pre_hook(lambda m, args: seen["depth_net"].append(args[0].clone()))
+    trainer.icn.register_forward_pre_hook(lambda m, args: seen["icn"].append(args[0].clone()))
+    real_error = trainer_module.losses.photometric_error
+    monkeypatch.setattr(trainer_module.losses, "photometric_error", lambda p, t, *a: seen["loss_target"].append(t) or real_error(p, t, *a))
+    indices = [i for i in range(len(tiny_sequence)) if augment.draws(0, 3, i)["jitter"] is not None][:2]
+    assert len(indices) == 2
+    batch = first_batch(tiny_sequence, indices)
+    trainer.process_batch(batch, epoch=3)
+    flipped, target_in, _ = augment.augment_batch(batch, 0, 3)
+    assert torch.equal(seen["depth_net"][0], target_in) and not torch.equal(target_in, flipped["target"])
+    assert all(torch.equal(t, flipped["target"]) for t in seen["loss_target"] + seen["icn"])

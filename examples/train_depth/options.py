@@ -24,6 +24,7 @@ class Options:
     weights: str | None = None  # local torchvision resnet18 state dict; nothing is downloaded
     icn: bool = True
     automask: bool = True
+    augment: bool = True  # Monodepth2's flips and colour jitter (augment.py)
     min_depth: float = 0.1
     max_depth: float = 100.0
     preset: str = "paper"  # DayToNight.preset

@@ -2,10 +2,13 @@
 
 One step (``Trainer.process_batch``):
 
-1. ``DepthInputCompensation`` turns the clean target into the depth network's input (only
-   from ``--compensation-start`` on; reflections from the detached depth of the clean frame).
+0. Monodepth2's augmentation (``augment``, ``--augment``): each sample flipped with its camera
+   or not, and the networks' inputs colour-jittered or not, drawn from its key.
+1. ``DepthInputCompensation`` turns the (jittered) target into the depth network's input (only
+   from ``--compensation-start`` on; reflections from the detached depth of that frame).
 2. The depth network predicts 4 disparities from that input.
-3. The pose network (or the known stereo pose) and the ICN see the clean target and sources.
+3. The pose network (or the known stereo pose) sees the jittered target and sources, as in
+   Monodepth2; the ICN sees them without jitter.
 4. At each scale the disparity is upsampled to full size, the sources are warped into the
    target, the ICN's ``C * warped + B`` corrects their brightness, and the loss is the minimum
    reprojection error (auto-masked) against the clean target plus 1e-3 edge-aware smoothness.
@@ -22,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+import augment
 import data as datasets
 import losses
 from compensation import DepthInputCompensation
@@ -100,18 +104,22 @@ class Trainer:
     def process_batch(self, batch: dict, epoch: int) -> tuple[torch.Tensor, dict]:
         """Loss of one batch and what went into it (``depth_input``, ``disp``, ``warped``)."""
         batch = {k: v.to(self.device) for k, v in batch.items()}
+        if self.opts.augment:
+            batch, target_in, sources_in = augment.augment_batch(batch, self.opts.seed, epoch)
+        else:
+            target_in, sources_in = batch["target"], batch["sources"]
         target, sources, k = batch["target"], batch["sources"], batch["K"]
-        depth_input = target
+        depth_input = target_in
         if self.compensation is not None:
             keys = torch.stack([torch.full_like(batch["index"], epoch), batch["index"]], 1)
-            depth_input = self.compensation(target, keys, k, self.depth)
+            depth_input = self.compensation(target_in, keys, k, self.depth)
         disps = self.depth(depth_input)
         n_src = sources.shape[1]
         src = [sources[:, j] for j in range(n_src)]
         if self.stereo:
             poses, k_src = [batch["pose"][:, j] for j in range(n_src)], [batch["K_source"][:, j] for j in range(n_src)]
         else:
-            poses, k_src = [self.pose(target, s) for s in src], [k] * n_src
+            poses, k_src = [self.pose(target_in, sources_in[:, j]) for j in range(n_src)], [k] * n_src
         brightness = [self.icn(target, s) for s in src] if self.icn is not None else None
         identity = losses.identity_errors(target, src) if self.opts.automask else None
         photometric = smooth = 0.0
