@@ -12,12 +12,17 @@ from . import __version__
 SEED_LIMIT = 2**64  # seeds are 64-bit: [0, 2**64)
 
 
+def _number(text: str, kind, expected: str):
+    """``kind(text)`` (int or float), or the argparse error ``expected <expected>``."""
+    try:
+        return kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+
+
 def _seed(text: str) -> int:
     """argparse type: an integer seed in [0, 2**64)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    value = _number(text, int, "an integer")
     if not 0 <= value < SEED_LIMIT:
         raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**64) (64 bits), got {value}")
     return value
@@ -25,10 +30,7 @@ def _seed(text: str) -> int:
 
 def _metres(text: str) -> float:
     """argparse type: a finite length in metres > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
+    value = _number(text, float, "metres")
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected finite metres > 0, got {text}")
     return value
@@ -36,10 +38,7 @@ def _metres(text: str) -> float:
 
 def _bit_depth(text: str) -> int:
     """argparse type: a raw bit depth in [1, 24]."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    value = _number(text, int, "an integer")
     if not 1 <= value <= 24:
         raise argparse.ArgumentTypeError(f"expected a bit depth in [1, 24], got {value}")
     return value

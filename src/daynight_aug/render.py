@@ -56,9 +56,10 @@ else is rendered (again): an input edited since, or another folder's image of th
 rendered again under its recorded key. An image without a line takes its position in the sorted
 list of relative paths as key index, unless a recorded line holds it (images added to the input
 folder after a run): then a key after every position and recorded key, so keys stay unique in a
-folder. A folder without
-``pipeline.json`` that already holds files a run would write is refused (``ValueError``). A killed run leaves at most a partial last line, which the next run
-drops, and possibly hidden ``.<name>.*.tmp`` files, which are never read (safe to delete). A
+folder. A folder that is not a render's (neither ``pipeline.json`` nor ``params.jsonl``) but
+already holds files a run would write is refused (``ValueError``). A killed run leaves at most
+a partial last line, which the next run drops, and possibly hidden ``.<name>.*.tmp`` files,
+which are never read (safe to delete). A
 second run into the same folder must use the same pipeline configuration, seed and depth
 settings (else ``ValueError``); the input and depth folders may have moved. A ``pipeline.json``
 that cannot be parsed (or is missing while ``params.jsonl`` has lines) stops the run with a

@@ -121,8 +121,9 @@ class NoiseProfile:
         d["gain_range"] = list(self.gain_range)
         d["tukey_lambdas"] = list(self.tukey_lambdas)
         d["color_bias_dn"] = [list(r) for r in self.color_bias_dn]
-        d["color_bias_gains"] = list(self.color_bias_gains)
-        if not self.color_bias_gains:
+        if self.color_bias_gains:
+            d["color_bias_gains"] = list(self.color_bias_gains)
+        else:  # optional: a profile without gains keeps the format it had
             del d["color_bias_gains"]
         return d
 
@@ -152,7 +153,7 @@ class NoiseProfile:
         if not isinstance(bias, list) or not all(isinstance(r, list) and all(_is_number(v) for v in r) for r in bias):
             raise ValueError(f"{source}.color_bias_dn: expected a list of rows of numbers, got {bias!r}")
         bias_gains = data.get("color_bias_gains", [])
-        if not isinstance(bias_gains, list) or not all(_is_number(g) and g > 0 for g in bias_gains) or (bias_gains and len(bias_gains) != len(bias)):
+        if not isinstance(bias_gains, list) or not all(_is_number(g) for g in bias_gains) or not _gains_fit(bias_gains, bias):
             raise ValueError(
                 f"{source}.color_bias_gains: expected one gain > 0 (DN/e-) per colour-bias row ({len(bias)}), or none, got {bias_gains!r}"
             )
@@ -169,6 +170,11 @@ class NoiseProfile:
             profile=profile,
             **fits,
         )
+
+
+def _gains_fit(gains, rows) -> bool:
+    """Whether colour-bias ``gains`` are none, or one gain > 0 per row of ``rows``."""
+    return not gains or (len(gains) == len(rows) and all(g > 0 for g in gains))
 
 
 class ProfileTable:
@@ -202,10 +208,9 @@ class ProfileTable:
             if any(len(row) != 4 for row in p.color_bias_dn):
                 lengths = sorted({len(r) for r in p.color_bias_dn})
                 raise ValueError(f"cameras: profile {p.name!r} has colour-bias rows of {lengths} values, expected 4 (one per site)")
-            gains = p.color_bias_gains
-            if gains and (len(gains) != len(p.color_bias_dn) or not all(g > 0 for g in gains)):
+            if not _gains_fit(p.color_bias_gains, p.color_bias_dn):
                 raise ValueError(
-                    f"cameras: profile {p.name!r} has colour-bias gains {list(gains)}, expected one gain > 0 "
+                    f"cameras: profile {p.name!r} has colour-bias gains {list(p.color_bias_gains)}, expected one gain > 0 "
                     f"(DN/e-) per row ({len(p.color_bias_dn)})"
                 )
         longest = max(1, *(len(p.color_bias_dn) for p in self.profiles))
