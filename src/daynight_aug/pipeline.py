@@ -21,6 +21,7 @@ import torch
 from ._checks import check_image, check_int, check_probability
 from ._rng import check_seed, generator_from_state, generator_state
 from .params import Params
+from .sampling import bernoulli
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .transforms.base import batch_size_of
 
@@ -216,8 +217,8 @@ class DayToNight:
         """Draw a record for ``B`` samples from one generator (fired flags first, then BPG, ING)."""
         b = batch_size_of(batch_shape)
         g = self._own_generator() if generator is None else generator
-        bpg_fired = torch.rand(b, generator=g) < self.bpg_probability
-        ing_fired = torch.rand(b, generator=g) < self.ing_probability
+        bpg_fired = bernoulli(self.bpg_probability, b, g)
+        ing_fired = bernoulli(self.ing_probability, b, g)
         return DayToNightParams(bpg_fired, ing_fired, self.bpg.sample_params(b, g), self.ing.sample_params(b, g))
 
     def sample_params_for_keys(self, key) -> DayToNightParams:

@@ -1,13 +1,24 @@
-"""Samplers shared by the transforms: range validation and (log-)uniform draws.
+"""Samplers shared by the transforms: range validation and the draws of every record.
 
-Every draw comes from the explicit ``generator`` (``None``: torch's global generator), on CPU.
+Every draw comes from the explicit ``generator`` (``None``: torch's global generator) as integers
+(``torch.randint``, pure integer arithmetic on any device), which become float64 uniforms exactly.
+Everything computed from them uses correctly rounded float64 ``+ - * / sqrt`` and the fixed
+polynomials of :mod:`daynight_aug._portable_math`, and is then rounded once to the output dtype.
+So a generator state gives the same bits on every CPU (torch's own ``uniform_``/``exp``/``randn``
+are vectorised by instruction set and differ in the last bit between machines).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
+import numpy as np
 import torch
+
+from . import _portable_math
+
+_GRID_BITS = 52  # k in [0, 2**52): the uniform (2k + 1) 2**-53 is exact in float64
 
 
 def check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
@@ -21,11 +32,53 @@ def check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
     return lo, hi
 
 
+def unit_uniform(shape, generator=None) -> np.ndarray:
+    """float64 uniforms on the open interval (0, 1), numpy array of ``shape``.
+
+    ``(2k + 1) 2**-53`` for an integer ``k`` uniform on ``[0, 2**52)`` drawn from ``generator`` on
+    its device: the midpoints of a ``2**-52`` grid, symmetric about 1/2, never 0 or 1.
+    """
+    device = "cpu" if generator is None else generator.device
+    k = torch.randint(0, 2**_GRID_BITS, tuple(np.atleast_1d(shape)), generator=generator, device=device)
+    return (2 * k.cpu().numpy() + 1).astype(np.float64) * 2.0**-(_GRID_BITS + 1)
+
+
+def _tensor(values: np.ndarray, dtype) -> torch.Tensor:
+    """float64 ``values`` rounded once to ``dtype``, as a CPU tensor."""
+    return torch.from_numpy(np.ascontiguousarray(values)).to(dtype)
+
+
 def uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
-    """``U(min, max)`` samples of ``shape``."""
-    return torch.empty(shape, dtype=dtype).uniform_(*bounds, generator=generator)
+    """``U(min, max)`` samples of ``shape``: ``min + (max - min) U`` in float64, then ``dtype``.
+    ``bounds = (1, 0)`` gives ``1 - U``."""
+    lo, hi = (float(v) for v in bounds)
+    return _tensor(lo + (hi - lo) * unit_uniform(shape, generator), dtype)
 
 
 def log_uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
     """Samples whose log is ``U(log min, log max)`` (the paper's intensity distributions)."""
-    return torch.exp(uniform((math.log(bounds[0]), math.log(bounds[1])), shape, generator, dtype))
+    lo, hi = _portable_math.log(np.array(bounds, dtype=np.float64))
+    return _tensor(_portable_math.exp(lo + (hi - lo) * unit_uniform(shape, generator)), dtype)
+
+
+def normal(shape, generator=None, mean: float = 0.0, std: float = 1.0, dtype=torch.float32) -> torch.Tensor:
+    """``N(mean, std**2)`` samples of ``shape`` by the Box-Muller transform (G. E. P. Box and
+    M. E. Muller, Ann. Math. Statist. 29, 1958): ``sqrt(-2 log U1) cos(2 pi U2)`` per sample,
+    ``U1`` of every element drawn first, then ``U2``."""
+    shape = tuple(np.atleast_1d(shape))
+    u1, u2 = unit_uniform((2, *shape), generator)
+    z = np.sqrt(-2.0 * _portable_math.log(u1)) * _portable_math.cos_turns(u2)
+    return _tensor(mean + std * z, dtype)
+
+
+def bernoulli(probability: float, shape, generator=None) -> torch.Tensor:
+    """Bool samples of ``shape``, each true with ``probability``: ``U < probability``."""
+    return torch.from_numpy(unit_uniform(shape, generator) < float(probability))
+
+
+def categorical(weights, shape, generator=None) -> torch.Tensor:
+    """int64 samples of ``shape`` in ``[0, len(weights))``, ``i`` with probability
+    ``weights[i] / sum(weights)``: the first ``i`` whose cumulative weight exceeds ``U sum``."""
+    cumulative = np.array(list(itertools.accumulate(float(w) for w in weights)))
+    u = unit_uniform(shape, generator) * cumulative[-1]
+    return torch.from_numpy(np.searchsorted(cumulative, u, side="right").astype(np.int64))

@@ -31,6 +31,9 @@ from pathlib import Path
 
 import torch
 
+from .. import _portable_math
+from ..sampling import normal, unit_uniform
+
 _FIT_KEYS = ("slope", "bias", "sigma")
 _FITS = ("gaussian_read", "tukey_read", "row")
 _FIELDS = ("name", "gain_range", *_FITS, "tukey_lambdas", "color_bias_dn", "color_bias_gains", "bit_depth", "profile")
@@ -240,13 +243,13 @@ class ProfileTable:
         Draw order (fixed, so results are reproducible): three standard normals per sample for the
         Gaussian, Tukey and row fits, then one uniform per sample for the Tukey lambda.
         """
-        log_gain = torch.log(gain.double())
-        z = torch.randn((3, gain.shape[0]), generator=generator, dtype=torch.float64)
+        log_gain = _portable_math.log(gain.double().numpy())  # float64 math with the same bits on every CPU
+        z = normal((3, gain.shape[0]), generator, dtype=torch.float64).numpy()
         scales = []
         for i, key in enumerate(("gaussian_read", "tukey_read", "row")):
-            slope, bias, sigma = self._fits[key][camera_index].unbind(-1)
-            scales.append(torch.exp(slope * log_gain + bias + sigma * z[i]).float())
-        pick = torch.rand(gain.shape[0], generator=generator, dtype=torch.float64)
+            slope, bias, sigma = self._fits[key][camera_index].numpy().T
+            scales.append(torch.from_numpy(_portable_math.exp(slope * log_gain + bias + sigma * z[i])).float())
+        pick = torch.from_numpy(unit_uniform(gain.shape[0], generator))
         slot = torch.floor(pick * self._lambda_counts[camera_index]).long()
         lambdas = self._lambdas[camera_index, slot].float()
         return NoiseDraw(gaussian_scale=scales[0], tukey_scale=scales[1], tukey_lambda=lambdas, row_scale=scales[2])

@@ -34,11 +34,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ..params import Params
 from .._checks import check_finite, check_image, check_tensor
+from ..sampling import normal, uniform, unit_uniform
 from .color import safe_pow
 
 __all__ = [
@@ -199,13 +201,14 @@ def random_rgb_to_cam(batch_size: int, generator: torch.Generator | None = None)
     batch_size = _check_batch_size(batch_size)
     generator = _generator(generator)
     dev = generator.device
-    weights = torch.rand(batch_size, 4, generator=generator, device=dev, dtype=torch.float32)
-    weights = weights.double() / weights.double().sum(dim=1, keepdim=True)
-    mats = torch.tensor(XYZ_TO_CAM_MATRICES, dtype=torch.float64, device=dev)
-    xyz_to_cam = torch.einsum("bk,kij->bij", weights, mats)
-    rgb_to_cam = xyz_to_cam @ torch.tensor(SRGB_TO_XYZ_D65, dtype=torch.float64, device=dev)
-    rgb_to_cam = rgb_to_cam / rgb_to_cam.sum(dim=-1, keepdim=True)
-    return rgb_to_cam.float()
+    # float64 sums and products in a fixed order (no BLAS, no FMA): the same bits on every CPU
+    weights = unit_uniform((batch_size, 4), generator)
+    weights = weights / (((weights[:, 0] + weights[:, 1]) + weights[:, 2]) + weights[:, 3])[:, None]
+    mats, srgb_to_xyz = np.array(XYZ_TO_CAM_MATRICES), np.array(SRGB_TO_XYZ_D65)
+    xyz_to_cam = sum(weights[:, k, None, None] * mats[k] for k in range(4))
+    rgb_to_cam = sum(xyz_to_cam[:, :, j, None] * srgb_to_xyz[j] for j in range(3))
+    rgb_to_cam = rgb_to_cam / ((rgb_to_cam[..., 0] + rgb_to_cam[..., 1]) + rgb_to_cam[..., 2])[..., None]
+    return torch.from_numpy(rgb_to_cam).float().to(dev)
 
 
 def _check_batch_size(batch_size) -> int:
@@ -240,23 +243,20 @@ def sample_unprocess_params(
       (``BRIGHTNESS_NORMAL_CLAMP``, keeps the gain finite and positive) ("Digital Gain").
 
     Randomness comes only from ``generator`` (a ``torch.Generator``; draws happen on its device,
-    then move to ``device``, so a seed gives the same numbers whatever ``device`` is). With
-    ``generator=None`` a private generator with a fresh random seed is used (never the global RNG).
+    then move to ``device``, so a seed gives the same numbers whatever ``device`` is, and on every
+    CPU: :mod:`daynight_aug.sampling`). With ``generator=None`` a private generator with a fresh
+    random seed is used (never the global RNG).
     Draw order is fixed: CCM weights ``(B, 4)``, red ``(B,)``, blue ``(B,)``, normal ``(B,)``.
 
     Returns float32 tensors on ``device``: ``rgb_to_cam (B, 3, 3)``, gains ``(B,)``.
     """
     batch_size = _check_batch_size(batch_size)
     generator = _generator(generator)
-    dev = generator.device
-    rgb_to_cam = random_rgb_to_cam(batch_size, generator)
-    kw = dict(generator=generator, device=dev, dtype=torch.float32)
-    lo, hi = RED_GAIN_RANGE
-    red = lo + (hi - lo) * torch.rand(batch_size, **kw)
-    lo, hi = BLUE_GAIN_RANGE
-    blue = lo + (hi - lo) * torch.rand(batch_size, **kw)
-    n = BRIGHTNESS_NORMAL_MEAN + BRIGHTNESS_NORMAL_STD * torch.randn(batch_size, **kw)
-    brightness = 1.0 / n.clamp(*BRIGHTNESS_NORMAL_CLAMP)
+    rgb_to_cam = random_rgb_to_cam(batch_size, generator).cpu()
+    red = uniform(RED_GAIN_RANGE, batch_size, generator)
+    blue = uniform(BLUE_GAIN_RANGE, batch_size, generator)
+    n = normal(batch_size, generator, BRIGHTNESS_NORMAL_MEAN, BRIGHTNESS_NORMAL_STD, torch.float64)
+    brightness = (1.0 / n.clamp(*BRIGHTNESS_NORMAL_CLAMP)).float()
     return UnprocessParams(rgb_to_cam, red, blue, brightness).to(device)
 
 

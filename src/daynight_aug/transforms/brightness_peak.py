@@ -18,7 +18,7 @@ from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
-from ..sampling import check_range, log_uniform
+from ..sampling import bernoulli, categorical, check_range, log_uniform, unit_uniform
 from ..sampling import uniform as draw_uniform
 from .base import RandomTransform, batch_size_of
 
@@ -351,8 +351,8 @@ class BrightnessPeak(RandomTransform):
         count = light_counts(intensity, scale)
         light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))
         cct = _sample_cct(b, generator)
-        tinted = torch.rand(b, generator=generator) < self.cct_probability
-        placement_draw = 1.0 - uniform((0.0, 1.0), (b, self.max_lights))  # (0, 1]
+        tinted = bernoulli(self.cct_probability, b, generator)
+        placement_draw = uniform((1.0, 0.0), (b, self.max_lights))  # 1 - U: (0, 1] once rounded
         light_intensity = log_uniform(self.light_intensity_range, (b, self.max_lights), generator)
         background = uniform(self.background_darken_range)
         exposure_target = uniform(self.exposure_target_range)
@@ -365,7 +365,7 @@ class BrightnessPeak(RandomTransform):
             gamma=uniform(self.gamma_range),
             light_index=torch.randint(len(self.bank), (b,), generator=generator),
             angle=uniform((0.0, 2 * math.pi)),
-            flip=torch.rand(b, generator=generator) < 0.5,
+            flip=bernoulli(0.5, b, generator),
             brightness=uniform(self.brightness_range),
             contrast=uniform(self.contrast_range),
             saturation=uniform(self.saturation_range),
@@ -709,16 +709,12 @@ class BrightnessPeak(RandomTransform):
         return state
 
 
-_CCT_PROBS = torch.tensor([p for p, _ in LIGHT_TYPES])
-_CCT_PROBS = _CCT_PROBS / _CCT_PROBS.sum()
-_CCT_LOW, _CCT_HIGH = torch.tensor([r for _, r in LIGHT_TYPES]).unbind(1)
-_CCT_WIDTH = _CCT_HIGH - _CCT_LOW
-
-
 def _sample_cct(batch: int, generator) -> torch.Tensor:
-    """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
-    kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
-    return _CCT_LOW[kind] + _CCT_WIDTH[kind] * torch.rand(batch, generator=generator)
+    """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`:
+    a light type, then a uniform temperature in its range, float32 ``(B,)``."""
+    kind = categorical([p for p, _ in LIGHT_TYPES], batch, generator)
+    low, high = np.array([r for _, r in LIGHT_TYPES])[kind.numpy()].T
+    return torch.from_numpy(low + (high - low) * unit_uniform(batch, generator)).float()
 
 
 def _needs_resolving(host: BrightnessPeakParams) -> bool:

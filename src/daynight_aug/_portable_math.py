@@ -1,0 +1,79 @@
+"""``exp``, ``log`` and ``cos(2 pi t)`` in float64 with the same bits on every CPU.
+
+libm and the vectorised math of torch and numpy pick an implementation by the CPU's instruction
+set (SSE, AVX2, AVX-512, FMA, NEON), and those differ in the last bit. The functions here use only
+numpy's elementwise float64 ``+ - * /``, exact scaling by powers of two (``frexp``/``ldexp``) and
+rounding to an integer: operations IEEE 754 defines to be correctly rounded, which numpy never
+fuses into an FMA. So their results are a fixed function of their inputs on any IEEE machine. They
+are accurate to a few float64 ulp (errors near 1e-16 relative), far below what the float32 values
+built from them can resolve.
+
+Method (the classic Cody & Waite range reductions, W. J. Cody and W. Waite, "Software Manual for
+the Elementary Functions", 1980; the split of ``ln 2`` into a short head and a tail is fdlibm's):
+
+* ``exp(x) = 2**k exp(r)``, ``k = rint(x / ln 2)``, ``r = x - k ln2_hi - k ln2_lo`` with
+  ``|r| <= ln(2)/2``; ``exp(r)`` by its Taylor series to degree 13 (remainder < 2**-56).
+* ``log(x) = e ln 2 + log(m)``, ``x = m 2**e`` with ``m`` in ``[sqrt(1/2), sqrt(2))``;
+  ``log(m) = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``, ``|s| <= 0.172``, series to ``s**25``
+  (remainder < 2**-58).
+* ``cos(2 pi t)``: the quadrant ``n = rint(4 t)`` and ``r = t - n / 4`` (exact for the
+  multiples of ``2**-53`` the samplers give), then the Taylor series of ``cos`` or ``sin`` at
+  ``x = 2 pi r``, ``|x| <= pi/4``, to degree 16 or 17 (remainder < 2**-57).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: k * _LN2_HI is exact for |k| < 2**20
+_LN2_LO = 1.90821492927058770002e-10  # ln 2 - _LN2_HI
+_INV_LN2 = 1.44269504088896338700e00
+_SQRT_HALF = 0.70710678118654752440
+_TWO_PI = 2 * math.pi  # exact double of the double nearest pi
+
+# Series coefficients 1/n! and 1/(2n+1): each one correctly rounded division of exact integers.
+_EXP_TERMS = tuple(1.0 / math.factorial(n) for n in range(14))
+_ATANH_TERMS = tuple(1.0 / (2 * n + 1) for n in range(13))
+_COS_TERMS = tuple((-1.0) ** n / math.factorial(2 * n) for n in range(9))
+_SIN_TERMS = tuple((-1.0) ** n / math.factorial(2 * n + 1) for n in range(9))
+
+
+def _horner(coefficients, x: np.ndarray) -> np.ndarray:
+    """``sum_n coefficients[n] x**n`` by Horner's rule (one rounded ``*`` and ``+`` per term)."""
+    out = np.full_like(x, coefficients[-1])
+    for c in coefficients[-2::-1]:
+        out = out * x + c
+    return out
+
+
+def exp(x) -> np.ndarray:
+    """``e**x`` of float64 ``x`` (any shape), ``|x| < 708`` (finite, normal results)."""
+    x = np.asarray(x, dtype=np.float64)
+    k = np.rint(x * _INV_LN2)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    return np.ldexp(_horner(_EXP_TERMS, r), k.astype(np.int64))
+
+
+def log(x) -> np.ndarray:
+    """Natural log of float64 ``x`` (any shape), finite ``x > 0``."""
+    m, e = np.frexp(np.asarray(x, dtype=np.float64))  # x = m 2**e, m in [0.5, 1)
+    low = m < _SQRT_HALF
+    m = np.where(low, 2 * m, m)
+    e = (e - low).astype(np.float64)
+    s = (m - 1.0) / (m + 1.0)  # m - 1 is exact (Sterbenz)
+    log_m = 2.0 * s * _horner(_ATANH_TERMS, s * s)
+    return e * _LN2_HI + (e * _LN2_LO + log_m)
+
+
+def cos_turns(t) -> np.ndarray:
+    """``cos(2 pi t)`` of float64 ``t`` in turns (any shape); exact range reduction for
+    ``|t| < 2**51`` on the ``2**-53`` grid of :func:`daynight_aug.sampling.unit_uniform`."""
+    t = np.asarray(t, dtype=np.float64)
+    quadrant = np.rint(4.0 * t)
+    x = _TWO_PI * (t - 0.25 * quadrant)
+    x2 = x * x
+    cos, sin = _horner(_COS_TERMS, x2), x * _horner(_SIN_TERMS, x2)
+    q = quadrant.astype(np.int64) % 4  # cos(x + q pi/2) = cos x, -sin x, -cos x, sin x
+    return np.select([q == 0, q == 1, q == 2], [cos, -sin, -cos], sin)
