@@ -184,7 +184,7 @@ def test_from_dict_errors_name_the_field():
         DayToNightParams.from_dict(p | {"ing": ing})
     with pytest.raises(ValueError, match="DayToNightParams.bpg.cct: expected a rectangular"):
         DayToNightParams.from_dict(p | {"bpg": p["bpg"] | {"cct": [[1.0], [2.0, 3.0]]}})
-    with pytest.raises(ValueError, match="DayToNightParams.format: expected record format 1 to 4"):
+    with pytest.raises(ValueError, match="DayToNightParams.format: expected record format 1 to 5"):
         DayToNightParams.from_dict(p | {"format": 9})
 
 
@@ -195,17 +195,28 @@ def test_float64_records_replay_bit_exactly_through_json():
     out, p = d(image, key=torch.tensor([[0, 0], [0, 1]]), return_params=True, depth=depth, intrinsics=k)
     assert p.bpg.metric_scale.dtype == torch.float64 and p.bpg.light_position.dtype == torch.float64
     data = json.loads(json.dumps(p.to_dict(), allow_nan=False))
-    assert data["format"] == 4 and data["bpg"]["dtypes"] == {"metric_scale": "float64", "light_position": "float64"}
+    assert data["format"] == 5 and data["bpg"]["dtypes"] == {"metric_scale": "float64", "light_position": "float64"}
     q = DayToNightParams.from_dict(data)
     assert q.bpg.light_position.dtype == torch.float64
     assert torch.equal(d.apply(image, q, depth=depth, intrinsics=k), out)
 
 
+class _AnyFormatBrightnessPeakParams(BrightnessPeakParams):
+    oldest_format = 1
+
+
 def test_format_1_records_still_load():
     p = BrightnessPeak(blob_bank()).sample_params(2, gen(11))
     old = {k: v for k, v in p.to_dict().items() if k not in ("format", "dtypes")}
-    q = BrightnessPeakParams.from_dict(old)
+    q = _AnyFormatBrightnessPeakParams.from_dict(old)  # the format-1 reader (dtypes implied)
     assert torch.equal(q.scale, p.scale) and q.light_mask.dtype == torch.bool
+    # BrightnessPeak records before format 5 replay within float32 rounding only: refused
+    for version in (1, 4):
+        with pytest.raises(ValueError, match=f"format-{version} BrightnessPeakParams record would replay differently"):
+            BrightnessPeakParams.from_dict(old if version == 1 else p.to_dict() | {"format": version})
+    # an ImagingNoise record of format 4 replays bit for bit (its apply is unchanged)
+    ing = ImagingNoise().sample_params(1, gen(13))
+    assert torch.equal(ImagingNoiseParams.from_dict(ing.to_dict() | {"format": 4}).gain, ing.gain)
     # ImagingNoise records before format 4 replay as other noise: refused (tests/test_kernels.py)
     with pytest.raises(ValueError, match="format-1 ImagingNoiseParams record would replay differently"):
         ImagingNoiseParams.from_dict({k: v for k, v in ImagingNoise().sample_params(1).to_dict().items() if k != "format"})

@@ -259,7 +259,7 @@ def test_rng_device_is_deprecated_and_changes_nothing():
 def test_records_of_older_noise_formats_are_refused():
     # format 2 keyed torch generator streams, format 3 one row offset per row and channel
     p = ImagingNoise().sample_params(2, gen(8)).to_dict()
-    assert p["format"] == 4
+    assert p["format"] == 5
     for old in ({**p, "format": 3}, {**p, "format": 2}, {k: v for k, v in p.items() if k not in ("format", "dtypes")}):
         with pytest.raises(ValueError, match=r"ImagingNoiseParams.format: a format-\d ImagingNoiseParams record would replay differently"):
             ImagingNoiseParams.from_dict(old)

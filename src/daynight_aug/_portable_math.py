@@ -1,4 +1,4 @@
-"""``exp``, ``log`` and ``cos(2 pi t)`` in float64 with the same bits on every CPU.
+"""``exp``, ``log``, ``cos`` and ``sin`` in float64 with the same bits on every CPU.
 
 libm and the vectorised math of torch and numpy pick an implementation by the CPU's instruction
 set (SSE, AVX2, AVX-512, FMA, NEON), and those differ in the last bit. The functions here use only
@@ -16,9 +16,9 @@ the Elementary Functions", 1980; the split of ``ln 2`` into a short head and a t
 * ``log(x) = e ln 2 + log(m)``, ``x = m 2**e`` with ``m`` in ``[sqrt(1/2), sqrt(2))``;
   ``log(m) = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``, ``|s| <= 0.172``, series to ``s**25``
   (remainder < 2**-58).
-* ``cos(2 pi t)``: the quadrant ``n = rint(4 t)`` and ``r = t - n / 4`` (exact for the
-  multiples of ``2**-53`` the samplers give), then the Taylor series of ``cos`` or ``sin`` at
-  ``x = 2 pi r``, ``|x| <= pi/4``, to degree 16 or 17 (remainder < 2**-57).
+* ``cos(2 pi t)`` and ``sin(2 pi t)``: the quadrant ``n = rint(4 t)`` and ``r = t - n / 4``
+  (exact), then the Taylor series of ``cos`` and ``sin`` at ``x = 2 pi r``, ``|x| <= pi/4``, to
+  degree 16 and 17 (remainder < 2**-57). An angle in radians is first divided by ``2 pi``.
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ def _horner(coefficients, x: np.ndarray) -> np.ndarray:
 
 
 def exp(x) -> np.ndarray:
-    """``e**x`` of float64 ``x`` (any shape), ``|x| < 708`` (finite, normal results)."""
+    """``e**x`` of float64 ``x`` (any shape): finite below 709; below -708 the result is
+    subnormal or 0 (one rounding, by ``ldexp``)."""
     x = np.asarray(x, dtype=np.float64)
     k = np.rint(x * _INV_LN2)
     r = (x - k * _LN2_HI) - k * _LN2_LO
@@ -67,13 +68,19 @@ def log(x) -> np.ndarray:
     return e * _LN2_HI + (e * _LN2_LO + log_m)
 
 
-def cos_turns(t) -> np.ndarray:
-    """``cos(2 pi t)`` of float64 ``t`` in turns (any shape); exact range reduction for
-    ``|t| < 2**51`` on the ``2**-53`` grid of :func:`daynight_aug.sampling.unit_uniform`."""
+def cos_sin_turns(t) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos(2 pi t), sin(2 pi t))`` of float64 ``t`` in turns (any shape, ``|t| < 2**51``:
+    the reduction ``t - n / 4`` is then exact)."""
     t = np.asarray(t, dtype=np.float64)
     quadrant = np.rint(4.0 * t)
     x = _TWO_PI * (t - 0.25 * quadrant)
     x2 = x * x
     cos, sin = _horner(_COS_TERMS, x2), x * _horner(_SIN_TERMS, x2)
-    q = quadrant.astype(np.int64) % 4  # cos(x + q pi/2) = cos x, -sin x, -cos x, sin x
-    return np.select([q == 0, q == 1, q == 2], [cos, -sin, -cos], sin)
+    q = quadrant.astype(np.int64) % 4  # (cos, sin)(x + q pi/2) = (cos, sin), (-sin, cos), (-cos, -sin), (sin, -cos)
+    first, second, third = q == 0, q == 1, q == 2
+    return np.select([first, second, third], [cos, -sin, -cos], sin), np.select([first, second, third], [sin, cos, -sin], -cos)
+
+
+def cos_sin(angle) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos, sin)`` of float64 ``angle`` in radians (any shape), via ``angle / (2 pi)`` turns."""
+    return cos_sin_turns(np.asarray(angle, dtype=np.float64) / _TWO_PI)

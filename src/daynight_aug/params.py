@@ -8,7 +8,12 @@ JSON text) exactly, and the record stores the dtypes the values do not imply.
 
 Record format (the ``"format"`` key of ``to_dict()``):
 
-* 4 (current): as 3. ImagingNoise records: the row noise draws one offset per sensor row
+* 5 (current): as 4. Every sampled value is computed with the same bits on every CPU
+  (``daynight_aug.sampling``), so a seed draws other values than in format 4, and the CPU path
+  of BrightnessPeak blurs and places its light sources with the same bits on every CPU:
+  ``BrightnessPeakParams`` (and records nesting one) refuse formats 1 to 4. ImagingNoise's
+  ``apply`` is unchanged: its format-4 records still replay bit for bit.
+* 4: as 3. ImagingNoise records: the row noise draws one offset per sensor row
   (``functional.noise.sensor_rows``) where format 3 drew one per row and channel, so
   ``ImagingNoiseParams`` (and records nesting one) refuse formats 1 to 3 (``oldest_format``).
 * 3: as 2. ImagingNoise records: ``noise_seed`` keys counter-based uniforms
@@ -31,7 +36,7 @@ from typing import ClassVar
 
 import torch
 
-RECORD_FORMAT = 4
+RECORD_FORMAT = 5
 _META_KEYS = ("format", "dtypes")
 _DTYPES = {str(d).removeprefix("torch."): d for d in (
     torch.float16, torch.bfloat16, torch.float32, torch.float64,
@@ -81,7 +86,7 @@ class Params:
 
     @classmethod
     def from_dict(cls, data: dict, name: str | None = None):
-        """Inverse of :meth:`to_dict`; reads formats 1 to 4 (module docstring), from ``oldest_format`` on.
+        """Inverse of :meth:`to_dict`; reads formats 1 to 5 (module docstring), from ``oldest_format`` on.
 
         Errors name the field as ``name.field`` (``name`` defaults to the class name).
         """

@@ -67,7 +67,7 @@ def normal(shape, generator=None, mean: float = 0.0, std: float = 1.0, dtype=tor
     ``U1`` of every element drawn first, then ``U2``."""
     shape = tuple(np.atleast_1d(shape))
     u1, u2 = unit_uniform((2, *shape), generator)
-    z = np.sqrt(-2.0 * _portable_math.log(u1)) * _portable_math.cos_turns(u2)
+    z = np.sqrt(-2.0 * _portable_math.log(u1)) * _portable_math.cos_sin_turns(u2)[0]
     return _tensor(mean + std * z, dtype)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .. import _portable_math
 from .._checks import POSITIVE, check_parameter
 from . import kernels
 from .color import per_sample, safe_pow
@@ -44,8 +45,8 @@ def cpu_kernels(*tensors):
     CPU path's tests.
 
     The CPU path: fused numba kernels for Eq. 4, the exposure meter and the light-source
-    preparation, ``cv2.warpAffine`` within each light's box for the placement, and a separable
-    blur without denormal taps.
+    preparation and the separable blur (without denormal taps), ``cv2.warpAffine`` within each
+    light's box for the placement.
     """
     if kernels.accepts(*tensors):
         from .kernels import flare as kernel  # imported here: it imports this module
@@ -119,16 +120,18 @@ def _blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = Non
     size = 2 * math.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma))) + 1
     if size < 3:
         return light
-    if cpu_kernels(light) is not None and light.shape[1] <= 4:  # OpenCV filters up to 4 channels
-        return _blur_separable_cv2(light, sigma.tolist(), size)
+    kernel = cpu_kernels(light)
+    out = None if kernel is None else kernel.blur(light, [gaussian_taps(s, size) for s in sigma.tolist()])
+    if out is not None:
+        return out
     return kornia.filters.gaussian_blur2d(light, (size, size), torch.stack([sigma, sigma], 1), border_type="constant")
 
 
 def gaussian_taps(sigma: float, size: int) -> np.ndarray:
     """The normalised 1-D Gaussian of ``sigma`` px over ``size`` taps (kornia's kernel), float32,
     with the taps below :data:`BLUR_TAP_FLOOR` dropped from both ends (never the centre)."""
-    taps = np.exp(_negative_squares(size) / (2 * sigma**2))
-    taps /= taps.sum()
+    taps = _portable_math.exp(_negative_squares(size) / (2 * sigma * sigma))  # the same bits on every CPU
+    taps /= math.fsum(taps)
     keep = int(np.count_nonzero(taps[size // 2 :] >= BLUR_TAP_FLOOR))
     return taps[size // 2 - keep + 1 : size // 2 + keep].astype(np.float32)
 
@@ -141,19 +144,6 @@ def _negative_squares(size: int) -> np.ndarray:
     squares = -(x**2)
     squares.flags.writeable = False
     return squares
-
-
-def _blur_separable_cv2(light: torch.Tensor, sigma: list[float], size: int) -> torch.Tensor:
-    """:func:`blur_light_source` on CPU: each image filtered by ``cv2.sepFilter2D`` with its
-    sample's :func:`gaussian_taps` (zero border), so no denormal tap is ever multiplied; in
-    channels-last layout (one call for all channels), which the result keeps."""
-    src = channels_last(light)
-    out = torch.empty(light.shape, memory_format=torch.channels_last)
-    target = channels_last(out)
-    for i, s in enumerate(sigma):
-        taps = gaussian_taps(s, size)
-        cv2.sepFilter2D(src[i], -1, taps, taps, dst=target[i], borderType=cv2.BORDER_CONSTANT)
-    return out
 
 
 def channels_last(tensor: torch.Tensor) -> np.ndarray:
@@ -225,8 +215,8 @@ def placement_boxes(center_xy, side, angle, source_size: int, image_size) -> np.
     ``side / (2 source_size)``) and one pixel of margin. A light outside the frame gets an empty box.
     """
     h, w = image_size
-    turn = np.asarray(angle.tolist(), dtype=np.float64)
-    spread = (np.abs(np.cos(turn)) + np.abs(np.sin(turn))).tolist()  # numpy's cos and sin, as ever
+    cos, sin = _portable_math.cos_sin(angle.tolist())  # the same bits on every CPU, as the warp's
+    spread = (np.abs(cos) + np.abs(sin)).tolist()
     boxes = []
     for (cx, cy), s, k in zip(center_xy.reshape(-1, 2).tolist(), side.tolist(), spread):
         reach = s / 2 * (1 + 1 / source_size) * k + 1  # float64 arithmetic in Python, as in numpy
@@ -245,10 +235,10 @@ def _placement_matrix(cx: float, cy: float, side: float, angle: float, flip: boo
     ``grid_sample``'s pixel coordinate ``((g + 1) size - 1) / 2`` (``align_corners=False``)."""
     k = size / side  # source pixels per output pixel, i.e. (size / 2) / half
     mirror = -1.0 if flip else 1.0
-    cos, sin = math.cos(angle), math.sin(angle)
-    rows = np.array([[mirror * cos, mirror * sin], [-sin, cos]]) * k
-    offset = rows @ np.array([x0 + 0.5 - cx, y0 + 0.5 - cy]) + (size - 1) / 2
-    return np.concatenate([rows, offset[:, None]], 1)
+    cos, sin = (float(v) for v in _portable_math.cos_sin(angle))  # libm's differ by CPU
+    (a, b), (c, d) = (mirror * cos * k, mirror * sin * k), (-sin * k, cos * k)
+    dx, dy, centre = x0 + 0.5 - cx, y0 + 0.5 - cy, (size - 1) / 2
+    return np.array([[a, b, (a * dx + b * dy) + centre], [c, d, (c * dx + d * dy) + centre]])  # no BLAS, no FMA
 
 
 def _place_warp_affine(lights, owner, center_xy, side, angle, flip, batch_size, image_size, source=None) -> torch.Tensor:

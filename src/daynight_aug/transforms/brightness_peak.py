@@ -48,7 +48,7 @@ class BrightnessPeakParams(Params):
     angle (rad), flip (bool), brightness, contrast, saturation, blur_sigma (px at 512 px):
         the light-source augmentation of the paper's appendix.
     tinted (bool), cct (K): the light source recoloured to that colour temperature when tinted.
-    light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1).
+    light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1].
     light_mask : (B, N) which of the N slots hold a light.
     light_depth_fraction : (B, N) the placement draw of each light, in (0, 1]: its depth as a
         fraction of the allowed range (``placement="paper"``), or its height within the
@@ -68,6 +68,10 @@ class BrightnessPeakParams(Params):
         that sample gets no reflections (never silently taken as metric).
     light_position : (B, N, 3) light positions ``P_i`` in metres (camera frame).
     """
+
+    # Format 5: the CPU path blurs and places the light sources with the same bits on every CPU
+    # (older records replay within float32 rounding of their night, not bit for bit): refused.
+    oldest_format = 5
 
     scale: torch.Tensor
     intensity: torch.Tensor

@@ -210,6 +210,32 @@ def encode_(light, out, exponent):
             dst[i] = v[i] if x[i] > _ZERO else _ZERO
 
 
+@jit
+def blur_(source, taps, channels, rows, out):
+    """Separable Gaussian blur of one channels-last image, zero outside: ``rows`` = ``source``
+    correlated with ``taps`` along x, then ``out`` = ``rows`` correlated along y. ``source``,
+    ``rows`` and ``out`` are (H, W * C) float32 with ``channels`` = C; ``taps`` has odd length.
+    Each output is ``sum_k taps[k] v[k]`` added from ``k = 0`` up, one rounded product and sum
+    per tap, so the same bits on every CPU (OpenCV's ``sepFilter2D`` picks its SIMD code by
+    CPU, with FMA on AVX2, and differs in the last bit)."""
+    height, width = source.shape
+    radius = taps.size // 2
+    for y in range(height):
+        src, acc = source[y], rows[y]
+        acc[:] = _ZERO
+        for k in range(taps.size):
+            t, shift = taps[k], (k - radius) * channels
+            for j in range(max(0, -shift), min(width, width - shift)):
+                acc[j] += t * src[j + shift]
+    for y in range(height):
+        acc = out[y]
+        acc[:] = _ZERO
+        for k in range(max(0, radius - y), min(taps.size, height + radius - y)):
+            t, src = taps[k], rows[y + k - radius]
+            for j in range(width):
+                acc[j] += t * src[j]
+
+
 def per_sample_array(value, batch: int) -> np.ndarray | None:
     """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
     if isinstance(value, (int, float)):
@@ -267,6 +293,21 @@ def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=No
         tinted = not np.isnan(tint[i, 0])
         luma, bright, c, s = (f[i] for f in factors)  # float32 scalars
         if not run(prepare_light_, source.contiguous().numpy(), target[i], luma, bright, c, s, tinted, tint[i]):
+            return None
+    return out
+
+
+def blur(light, taps) -> torch.Tensor | None:
+    """``flare.blur_light_source`` of a CPU float32 (B, C, S, S) tensor by :func:`blur_`, sample
+    ``i`` with the float32 taps ``taps[i]``; channels last, as the result keeps. None if the
+    kernel did not run."""
+    b, c, h, w = light.shape
+    source = channels_last(light).reshape(b, h, w * c)
+    out = torch.empty(light.shape, memory_format=torch.channels_last)
+    target = channels_last(out).reshape(b, h, w * c)
+    rows = np.empty((h, w * c), dtype=np.float32)
+    for i in range(b):
+        if not run(blur_, source[i], taps[i], c, rows, target[i]):
             return None
     return out
 
