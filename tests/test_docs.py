@@ -79,7 +79,9 @@ def _flare_gallery():
 def test_flare_gallery_figure_records_what_its_seeds_still_draw(tmp_path, monkeypatch):
     """docs/images/bpg_examples.jpg is stale if its recorded draws no longer come from its seeds.
 
-    Regenerate it with ``python examples/flare_gallery.py`` when this fails.
+    The records are compared exactly: every sampled value is computed with the same bits on every
+    CPU (``daynight_aug.sampling``; ``tests/test_cross_cpu.py``), so a difference means the
+    sampling changed, not the machine. Regenerate with ``python examples/flare_gallery.py``.
     """
     monkeypatch.setenv("DAYNIGHT_AUG_CACHE", str(tmp_path))
     gallery = _flare_gallery()
