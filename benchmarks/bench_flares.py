@@ -27,7 +27,7 @@ from _timing import demo_inputs, interleaved, load_average, print_table, set_thr
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
 
 SIZES = [(256, 768), (375, 1242)]
@@ -40,11 +40,11 @@ def torch_path(fn):
     """``fn`` run with the CPU fast path switched off (``DAYNIGHT_AUG_KERNELS=0``)."""
 
     def run(image):
-        os.environ[kernels.ENV_SWITCH] = "0"
+        os.environ[cpu.ENV_SWITCH] = "0"
         try:
             return fn(image)
         finally:
-            del os.environ[kernels.ENV_SWITCH]
+            del os.environ[cpu.ENV_SWITCH]
 
     return run
 

@@ -22,18 +22,18 @@ import torch
 from _timing import demo_inputs, interleaved, load_average, passes_per_call, print_table, set_threads, start
 
 from daynight_aug import ImagingNoise
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 
 SIZES = [(256, 768), (375, 1242)]
 TARGETS = "targets (issue 9): P+TL >= 3x ShotNoise and >= 1x ISONoise"
 
 
 def torch_path(transform, image, generator):
-    os.environ[kernels.ENV_SWITCH] = "0"
+    os.environ[cpu.ENV_SWITCH] = "0"
     try:
         return transform(image, generator=generator)
     finally:
-        os.environ.pop(kernels.ENV_SWITCH)
+        os.environ.pop(cpu.ENV_SWITCH)
 
 
 def main() -> None:

@@ -27,7 +27,7 @@ from bench_flares import road_scene
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
 from daynight_aug.flares import ProceduralBank
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 
 SIZES = [(256, 768), (375, 1242)]
 TARGET = "target (issue 9): DayToNight with reflections >= 1x the chain, one thread"
@@ -41,11 +41,11 @@ def kernels_off(fn):
     """``fn`` run with the fused CPU kernels switched off (the torch path)."""
 
     def run():
-        os.environ[kernels.ENV_SWITCH] = "0"
+        os.environ[cpu.ENV_SWITCH] = "0"
         try:
             return fn()
         finally:
-            os.environ.pop(kernels.ENV_SWITCH)
+            os.environ.pop(cpu.ENV_SWITCH)
 
     return run
 

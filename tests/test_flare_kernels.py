@@ -11,7 +11,7 @@ import torch
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.functional import flare as fn
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 from synthetic import blob_bank
 
 pytest.importorskip("numba")
@@ -25,7 +25,7 @@ def gen(seed):
 def torch_path(monkeypatch, f, *args, **kwargs):
     """``f(*args, **kwargs)`` with the CPU kernels switched off (``DAYNIGHT_AUG_KERNELS=0``)."""
     with monkeypatch.context() as m:
-        m.setenv(kernels.ENV_SWITCH, "0")
+        m.setenv(cpu.ENV_SWITCH, "0")
         assert fn.cpu_kernels(torch.zeros(1)) is None
         return f(*args, **kwargs)
 
@@ -85,7 +85,7 @@ def test_light_preparation_kernel_equals_adjust_and_tint(tinted):
     factors = (torch.tensor([1.0, 2.7]), torch.tensor([0.8, 1.2]), torch.tensor([1.2, 0.8]))
     rgb = fn.cct_to_rgb(torch.tensor([2000.0, 6500.0]))
     tint = torch.where(torch.tensor([[True], [False]]), fn.tint_scale(rgb), math.nan) if tinted else None
-    fast = flare_kernel.prepare_lights(sources, luma, *factors, tint)
+    fast = cpu.prepare_lights(sources, luma, *factors, tint)
     reference = fn.adjust_light_source(torch.stack(sources), *factors, luma)
     if tinted:
         reference[0] = fn.tint_light_source(reference[:1], rgb[:1])[0]
@@ -175,7 +175,7 @@ def test_brightness_peak_cpu_path_equals_the_torch_path(preset, count, monkeypat
         p = with_lights(bp, count, seed)
         ran = []
         with monkeypatch.context() as m:
-            m.setattr(flare_kernel, "run", lambda kernel, *a: ran.append(kernel.__name__) or kernels.run(kernel, *a))
+            m.setattr(cpu, "run", lambda kernel, *a, real=cpu.run: ran.append(kernel.__name__) or real(kernel, *a))
             fast = bp.apply(x, p)
         assert {"composite_", "prepare_light_", "encode_"} <= set(ran)
         assert ("meter_" in ran) == ("exposure_target_range" in PRESETS[preset])
@@ -193,7 +193,7 @@ def test_brightness_peak_cpu_path_gives_the_same_image_from_two_threads():
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         together = list(pool.map(lambda p: bp.apply(x, p), records * 2))
     assert all(torch.equal(a, b) for a, b in zip(alone * 2, together))
-    assert kernels.enabled()
+    assert cpu.enabled()
 
 
 def test_a_failing_kernel_warns_once_and_falls_back_to_the_torch_path(monkeypatch):
@@ -201,7 +201,7 @@ def test_a_failing_kernel_warns_once_and_falls_back_to_the_torch_path(monkeypatc
     x = torch.rand(1, 3, 30, 50, generator=gen(20))
     p = bp.sample_params(1, gen(21))
     reference = torch_path(monkeypatch, bp.apply, x, p)
-    monkeypatch.setattr(kernels, "_failed", [])
+    monkeypatch.setattr(cpu, "_failures", [])
 
     def broken(*args):
         raise RuntimeError("no such CPU feature")
@@ -212,18 +212,20 @@ def test_a_failing_kernel_warns_once_and_falls_back_to_the_torch_path(monkeypatc
         first = bp.apply(x, p)
         second = bp.apply(x, p)
     failures = [w for w in caught if "CPU kernel" in str(w.message)]
-    assert len(failures) == 1 and "broken" in str(failures[0].message) and not kernels.enabled()
+    # one warning; the failure switches nothing off: the other kernels still run, and the broken
+    # one is tried again (it raised, it did not fail to compile)
+    assert len(failures) == 1 and "broken" in str(failures[0].message) and len(cpu.failures()) == 2
     assert_matches(first, reference)  # its light placement still ran on the CPU path
-    assert torch.equal(second, reference) and fn.cpu_kernels(x) is None  # from then on the torch path
+    assert torch.equal(second, first) and fn.cpu_kernels(x) is not None
 
 
 def test_the_switch_and_other_devices_and_dtypes_take_the_torch_path(monkeypatch):
     x = torch.rand(1, 3, 8, 8)
     assert fn.cpu_kernels(x) is not None and fn.cpu_kernels(x, x.double()) is None
-    monkeypatch.setenv(kernels.ENV_SWITCH, "0")
+    monkeypatch.setenv(cpu.ENV_SWITCH, "0")
     assert fn.cpu_kernels(x) is None
-    monkeypatch.delenv(kernels.ENV_SWITCH)
-    monkeypatch.setattr(kernels, "numba", None)
+    monkeypatch.delenv(cpu.ENV_SWITCH)
+    monkeypatch.setattr(cpu, "numba", None)
     assert fn.cpu_kernels(x) is None
 
 
@@ -254,7 +256,7 @@ def test_a_brightness_peak_call_on_cpu_issues_few_torch_ops():
     kernel wrappers) stays small: the sampled record is checked on the host, the light counts,
     flags and per-light values are not tiny torch ops. 113 working ops before the trim, 46-59
     after (19 of them are the generator draws, which must not change)."""
-    if not kernels.enabled():
+    if not cpu.enabled():
         pytest.skip("the CPU kernels are switched off: the torch path runs")
     bp = BrightnessPeak(blob_bank())
     image, g = torch.rand(3, 24, 80, generator=gen(0)), gen(1)

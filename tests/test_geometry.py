@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional import cpu, geometry
 from daynight_aug.functional.kernels import geometry as geometry_kernel
 from daynight_aug.functional.geometry import (
     backproject,
@@ -511,7 +511,7 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
     full, full_valid = depth_to_normals_and_mask(depth, k)
     for step in (2, 3, 4, 7):
         with pytest.MonkeyPatch.context() as m:  # the torch path: bit for bit
-            m.setenv(kernels.ENV_SWITCH, "0")
+            m.setenv(cpu.ENV_SWITCH, "0")
             normals, valid = geometry._sampled_normals(depth, k, step)
         assert torch.equal(normals, geometry._subsample(full, step)) and torch.equal(valid, geometry._subsample(full_valid, step))
         fused, fused_valid = geometry._sampled_normals(depth, k, step)  # the CPU kernel: to 1 ulp
@@ -541,7 +541,7 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane_with_every_option(monk
     for args, kwargs in cases:
         fused = ground_plane(*args, **kwargs)
         with monkeypatch.context() as m:
-            m.setenv(kernels.ENV_SWITCH, "0")
+            m.setenv(cpu.ENV_SWITCH, "0")
             reference = ground_plane(*args, **kwargs)
         assert torch.equal(fused[2], reference[2]) and fused[2][0]
         assert torch.allclose(fused[0], reference[0], atol=1e-12, equal_nan=True)
@@ -562,12 +562,12 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
     for depth, kk in cases:
         fused = ground_plane(depth, kk)
         with monkeypatch.context() as m:
-            m.setenv(kernels.ENV_SWITCH, "0")
+            m.setenv(cpu.ENV_SWITCH, "0")
             reference = ground_plane(depth, kk)
         assert torch.equal(fused[2], reference[2])
         assert torch.allclose(fused[0], reference[0], atol=1e-9) and torch.allclose(fused[1], reference[1], rtol=1e-9)
     assert sorted(calls) == ["fit_ground_"] * 2 + ["stencil_normals_"] * 2
-    monkeypatch.setattr(kernels, "_failed", [])
+    monkeypatch.setattr(cpu, "_failures", [])
 
     def broken(*args):
         raise RuntimeError("no LLVM here")
@@ -575,7 +575,8 @@ def test_the_ground_fit_kernel_gives_the_torch_path_plane(monkeypatch):
     monkeypatch.setattr(geometry_kernel, "stencil_normals_", broken)
     with pytest.warns(RuntimeWarning, match="CPU kernel broken failed"):
         fallback = ground_plane(*cases[1])
-    assert torch.equal(fallback[1], reference[1]) and not kernels.enabled()
+    # the stencil falls back to torch; the fit kernel still runs (nothing is switched off)
+    assert torch.allclose(fallback[1], reference[1], rtol=1e-9) and cpu.enabled()
 
 
 def test_ground_fit_stays_differentiable():

@@ -15,14 +15,14 @@ import torch
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
 from daynight_aug._checks import check_image, require
-from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional import cpu, geometry
 from daynight_aug.pipeline import NIGHT_EXPOSURE
 from synthetic import blob_bank
 
 
 @pytest.fixture
 def torch_path(monkeypatch):
-    monkeypatch.setenv(kernels.ENV_SWITCH, "0")
+    monkeypatch.setenv(cpu.ENV_SWITCH, "0")
 
 
 def meta_image(batch: int = 2) -> torch.Tensor:

@@ -11,7 +11,7 @@ import torch
 from scipy import special, stats
 
 from daynight_aug import DayToNight, ImagingNoise, ImagingNoiseParams, _rng
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 from daynight_aug.functional import noise as fn
 from daynight_aug.functional.kernels import noise as noise_kernel
 
@@ -108,7 +108,7 @@ def image(b=2, h=37, w=53, seed=0):
 
 def torch_path(t, x, p, monkeypatch):
     with monkeypatch.context() as m:
-        m.setenv(kernels.ENV_SWITCH, "0")
+        m.setenv(cpu.ENV_SWITCH, "0")
         return t.apply(x, p)
 
 
@@ -133,7 +133,7 @@ def assert_close(a, b):
 @pytest.mark.parametrize("row, quantize", [(False, False), (True, True)])
 def test_cpu_kernel_equals_the_torch_path(noise, row, quantize, monkeypatch):
     t = ImagingNoise(noise=noise, row=row, quantize=quantize, ratio_range=(1.0, 300.0))
-    assert kernels.enabled()
+    assert cpu.enabled()
     kernel, reference = [], []
     for seed in range(6):  # one seed would pass or fail by its luck with the rare flips
         x, p = image(seed=seed), t.sample_params(2, gen(seed))
@@ -149,7 +149,7 @@ def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypat
     assert_close(t.apply(x, p), torch_path(t, x, p, monkeypatch))
     raw = torch.rand(2, 4, 9, 11, generator=gen(3)) * 80
     terms = t._noise_terms(p, raw) | {"bias_dn": torch.tensor([[1.5, -2.0, 0.25, 3.0], [0.0, 1.0, 2.0, 3.0]])}
-    fused = noise_kernel.fused_noise(raw, p.noise_seed, p.ratio, False, t.white_level, 1 / 2.2, **terms)
+    fused = cpu.noise_chain(raw, p.noise_seed, p.ratio, False, t.white_level, 1 / 2.2, **terms)
     reference = fn.counter_noise(raw, p.noise_seed, **terms)
     assert (fused - reference).abs().max() <= 1e-4
     unbiased = fn.counter_noise(raw, p.noise_seed, **(terms | {"bias_dn": None, "quantize": False}))
@@ -163,7 +163,7 @@ def test_row_noise_is_shared_by_the_channels_of_a_sensor_row_in_both_paths(chann
     terms = dict(read=fn.READ_NONE, row_scale=torch.tensor([1.0, 3.0]), bias_dn=None, quantize=False)
     seeds = torch.tensor([5, 6])
     reference = fn.counter_noise(raw, seeds, gain=None, **terms)
-    fused = noise_kernel.fused_noise(
+    fused = cpu.noise_chain(
         raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=None, read_scale=None, tukey_lambda=None,
         exact_below=fn.EXACT_POISSON_BELOW, **terms,
     )
@@ -183,7 +183,7 @@ def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
     lam[:, :, :8] = torch.arange(8.0)[:, None] / 32  # exactly on table rows, 0 included
     raw = lam * gain[:, None, None, None]
     seeds = torch.tensor([11, -12])
-    fused = noise_kernel.fused_noise(
+    fused = cpu.noise_chain(
         raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=gain, read=fn.READ_NONE, read_scale=None,
         tukey_lambda=None, row_scale=None, bias_dn=None, quantize=False, exact_below=fn.EXACT_POISSON_BELOW,
     )
@@ -203,14 +203,14 @@ def test_kernel_is_used_on_cpu_and_the_fallback_when_numba_is_missing(monkeypatc
     monkeypatch.setattr(noise_kernel, "noise_chain", lambda *a: calls.append(1) or real(*a))
     fused = t.apply(x, p)
     assert calls == [1]
-    monkeypatch.setattr(kernels, "numba", None)
-    assert not kernels.enabled()
+    monkeypatch.setattr(cpu, "numba", None)
+    assert not cpu.enabled()
     assert torch.equal(t.apply(x, p), torch_path(t, x, p, monkeypatch)) and calls == [1]
     assert_close(fused, t.apply(x, p))
 
 
 def test_a_failing_kernel_warns_once_and_falls_back(monkeypatch):
-    monkeypatch.setattr(kernels, "_failed", [])
+    monkeypatch.setattr(cpu, "_failures", [])
 
     def broken(*args):
         raise RuntimeError("no LLVM here")
@@ -221,7 +221,7 @@ def test_a_failing_kernel_warns_once_and_falls_back(monkeypatch):
     p = t.sample_params(2, gen(5))
     with pytest.warns(RuntimeWarning, match="CPU kernel broken failed .*no LLVM here.*torch path"):
         out = t.apply(x, p)
-    assert not kernels.enabled()
+    assert cpu.enabled()  # a failing kernel switches nothing off
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert torch.equal(t.apply(x, p), out)
@@ -289,3 +289,31 @@ def test_vectorised_log_and_exp_match_float64():
     exp = np.empty_like(y)
     fastmath.exp_(y, exp)
     assert np.abs(exp / np.exp(y.astype(np.float64)) - 1).max() < 2e-7
+
+
+def test_a_kernel_numba_cannot_compile_for_some_arguments_still_runs_for_others(monkeypatch):
+    """A kernel that fails to compile for one set of argument types (an int64 record field, say)
+    is not tried again for those types, and still runs for valid float32 ones."""
+    monkeypatch.setattr(cpu, "_failures", [])
+    monkeypatch.setattr(cpu, "_uncompilable", set())
+    calls = []
+
+    @numba.njit
+    def double_(x, out):
+        for i in range(x.size):
+            out[i] = x[i] * 2
+
+    def counted(x, out):
+        calls.append(x.dtype)
+        return double_(x, out)
+
+    counted.__name__ = "double_"
+    good = np.ones(3, np.float32)
+    with pytest.warns(RuntimeWarning, match=r"(?s)CPU kernel double_ failed .*for arguments of these types from now on"):
+        assert not cpu.run(counted, good, "not an array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not cpu.run(counted, good, "not an array")  # not tried again: no second warning
+        out = np.zeros(3, np.float32)
+        assert cpu.run(counted, good, out) and out.tolist() == [2.0, 2.0, 2.0]
+    assert len(calls) == 2 and len(cpu.failures()) == 1

@@ -82,8 +82,8 @@ def test_poisson_inversion_is_the_exact_inverse_cdf_including_the_extreme_unifor
 def test_poisson_finish_refuses_rather_than_overflowing_its_buffer(monkeypatch):
     from daynight_aug.functional import noise as fn
 
-    code, cdf, brackets = fn._poisson_table_arrays(EXACT_POISSON_BELOW)
-    monkeypatch.setattr(fn, "_poisson_table_arrays", lambda threshold: (code, cdf, brackets | {"ambiguous": 0.0}))
+    code, cdf, brackets = fn.poisson_table_arrays(EXACT_POISSON_BELOW)
+    monkeypatch.setattr(fn, "poisson_table_arrays", lambda threshold: (code, cdf, brackets | {"ambiguous": 0.0}))
     lam = torch.rand(50_000, generator=gen(8)) * EXACT_POISSON_BELOW  # ~2500 ambiguous > 64 slots
     with pytest.raises(RuntimeError, match="more ambiguous Poisson cells"):
         fn._poisson_from_uniform(lam, torch.rand(50_000, generator=gen(9)).clamp(min=2.0**-25), EXACT_POISSON_BELOW)

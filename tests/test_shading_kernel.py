@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak
-from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional import cpu, geometry
 from daynight_aug.functional.kernels import shading as shading_kernel
 from daynight_aug.io import default_depth, default_photo
 from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
@@ -46,7 +46,7 @@ def road(b=2, h=48, w=144, holes=True):
 
 def torch_path(monkeypatch, function, *args, **kwargs):
     with monkeypatch.context() as m:
-        m.setenv(kernels.ENV_SWITCH, "0")
+        m.setenv(cpu.ENV_SWITCH, "0")
         return function(*args, **kwargs)
 
 
@@ -127,7 +127,7 @@ def test_torch_path_where_the_kernel_does_not_apply(case, monkeypatch):
     if case == "autograd":
         image = image.requires_grad_()
     if case == "disabled":
-        monkeypatch.setenv(kernels.ENV_SWITCH, "0")
+        monkeypatch.setenv(cpu.ENV_SWITCH, "0")
     aux = dict(depth=depth, intrinsics=k, camera_height=None)
     params = bp.resolve(bp.sample_params(1, gen(5)), image.detach(), **aux)
     calls = calls_to_kernel(monkeypatch)
@@ -145,9 +145,9 @@ def test_fallback_without_numba_and_after_a_failing_kernel(monkeypatch):
     params = bp.resolve(bp.sample_params(1, gen(6)), image, **aux)
     reference = torch_path(monkeypatch, bp.apply, image, params, **aux)
     with monkeypatch.context() as m:
-        m.setattr(kernels, "numba", None)
+        m.setattr(cpu, "numba", None)
         assert torch.equal(bp.apply(image, params, **aux), reference)
-    monkeypatch.setattr(kernels, "_failed", [])
+    monkeypatch.setattr(cpu, "_failures", [])
 
     def broken(*args):
         raise RuntimeError("no LLVM here")
@@ -158,7 +158,7 @@ def test_fallback_without_numba_and_after_a_failing_kernel(monkeypatch):
     # the light sources of this call were prepared by the (working) flare kernels before the
     # shading kernel failed: equal to the torch path within the kernels' tolerance
     assert_close(out, reference)
-    assert not kernels.enabled()
+    assert cpu.enabled()  # a failing kernel switches nothing off
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert torch.equal(bp.apply(image, params, **aux), reference)
+        warnings.simplefilter("error")  # one warning per kernel
+        assert torch.equal(bp.apply(image, params, **aux), out)

@@ -78,11 +78,11 @@ def test_noise_kernel_gives_the_same_nights_under_fork_and_spawn():
 def test_every_kernel_gives_the_same_nights_under_fork_and_spawn():
     """DayToNight with reflections from depth (all the CPU kernels) replays every key exactly in
     fork and spawn workers."""
-    from daynight_aug.functional import kernels
+    from daynight_aug.functional import cpu
 
     dataset = KeyedNight(DayToNight(small_bpg(), ImagingNoise(), 1.0, 1.0, seed=3))
     in_process = load(dataset)
-    assert kernels.enabled()  # no kernel failed over to the torch path
+    assert cpu.enabled()  # no kernel failed over to the torch path
     assert not any(torch.equal(in_process[0], other) for other in in_process[1:])
     for context in ("fork", "spawn"):
         in_workers = load(dataset, num_workers=2, multiprocessing_context=context)

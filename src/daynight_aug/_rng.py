@@ -27,6 +27,7 @@ from collections.abc import Sequence
 import torch
 
 from ._checks import check_int
+from .constants import GAMMA, MIX_1, MIX_2, UNIFORM_BITS, UNIFORM_FLOOR
 
 Generators = torch.Generator | Sequence[torch.Generator] | None
 
@@ -91,13 +92,8 @@ def normal(shape, generator: Generators, device, dtype=torch.float32) -> torch.T
     return _fill(torch.empty(shape, dtype=dtype, device=device), generator, "normal")
 
 
-# SplitMix64 constants as unsigned integers (the numba kernels use these) and as the int64 values
+# SplitMix64 constants (daynight_aug.constants, shared with the numba kernels) as the int64 values
 # with the same bits (what torch's int64 arithmetic needs).
-GAMMA = 0x9E3779B97F4A7C15
-MIX_1 = 0xBF58476D1CE4E5B9
-MIX_2 = 0x94D049BB133111EB
-UNIFORM_BITS = 24  # float32 uniforms on the grid k * 2**-24, as torch.rand gives
-UNIFORM_FLOOR = 2.0**-25  # the value that replaces 0: half a grid step
 
 
 def _signed(value: int) -> int:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-POW_FLOOR = 1e-8
+from ..constants import POW_FLOOR
 
 
 def per_sample(value, like: torch.Tensor) -> torch.Tensor:

@@ -26,32 +26,27 @@ import torch
 import torch.nn.functional as F
 
 from .._checks import POSITIVE, check_parameter
-from . import kernels
+from ..constants import BANK_GAMMA, LUMA
+from . import cpu
+from .cpu import channels_last
 from .color import per_sample, safe_pow
 
-BANK_GAMMA = 2.2
-# Rec. 709 / sRGB luminance weights of linear RGB.
-LUMA = (0.2126, 0.7152, 0.0722)
 # Gaussian taps below this are dropped by the CPU blur: they change no float32 sum of light
 # values, but as denormal products they make the convolution several times slower.
 BLUR_TAP_FLOOR = 1e-30
 
 
 def cpu_kernels(*tensors):
-    """:mod:`.kernels.flare` if every tensor is float32 on the CPU without autograd history and
-    the kernels are enabled (:func:`.kernels.enabled`), else None: then the torch ops run (CUDA,
-    other dtypes, gradients, ``DAYNIGHT_AUG_KERNELS=0``, a failed kernel), the reference of the
-    CPU path's tests.
+    """:mod:`.cpu` (the fused kernels' wrappers) if every tensor is float32 on the CPU without
+    autograd history and the kernels are enabled (:func:`.cpu.accepts`), else None: then the
+    torch ops run (CUDA, other dtypes, gradients, ``DAYNIGHT_AUG_KERNELS=0``), the reference of
+    the CPU path's tests.
 
     The CPU path: fused numba kernels for Eq. 4, the exposure meter and the light-source
     preparation, ``cv2.warpAffine`` within each light's box for the placement, and a separable
     blur without denormal taps.
     """
-    if kernels.accepts(*tensors):
-        from .kernels import flare as kernel  # imported here: it imports this module
-
-        return kernel
-    return None
+    return cpu if cpu.accepts(*tensors) else None
 
 
 def _luma(x: torch.Tensor) -> torch.Tensor:
@@ -100,21 +95,34 @@ def tint_scale(rgb: torch.Tensor) -> torch.Tensor:
     return rgb / y_rgb[:, None]
 
 
-def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None) -> torch.Tensor:
+def adjust_light_sources(sources, mean_luma, brightness, contrast, saturation, tint_rgb=None, tinted=None) -> torch.Tensor:
+    """The light-source augmentation of a batch: ``sources[i]`` (3, S, S) bank linear light,
+    adjusted by :func:`adjust_light_source` (per-sample ``(B,)`` factors, ``mean_luma`` (B,)
+    their mean luminances) and, where ``tinted`` (B,) bool, tinted to ``tint_rgb`` (B, 3) by
+    :func:`tint_light_source`. Returns (B, 3, S, S); on the CPU path one fused pass per light
+    (:func:`.cpu.prepare_lights`), in ``torch.channels_last`` format."""
+    lights = None
+    if cpu_kernels(sources[0]) is not None:
+        tint = None if tint_rgb is None else torch.where(tinted[:, None], tint_scale(tint_rgb), math.nan)
+        lights = cpu.prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint)
+    if lights is None:
+        lights = adjust_light_source(torch.stack(list(sources)), brightness, contrast, saturation, mean_luma)
+        if tint_rgb is not None:
+            lights = torch.where(tinted.reshape(-1, 1, 1, 1), tint_light_source(lights, tint_rgb), lights)
+    return lights
+
+
+def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None, check_input: bool = True) -> torch.Tensor:
     """Gaussian blur with per-sample ``sigma`` (B,) in pixels of ``light`` (paper: [0.1, 3]).
 
     All samples share one kernel size, ``2 * ceil(3 * max_sigma) + 1`` (default: the largest
     ``sigma`` of the batch), and each gets exactly its own normalised Gaussian (kornia, zero
     border: no light outside the square). Pass the largest sigma a caller can draw as
-    ``max_sigma`` to make the result independent of the batch. ``sigma`` is finite and > 0.
+    ``max_sigma`` to make the result independent of the batch. ``sigma`` is finite and > 0
+    (``check_input=False``: the caller has checked it, e.g. in a validated record).
     """
-    check_parameter(sigma, "sigma", POSITIVE)
-    return _blur_light_source(light, sigma, max_sigma)
-
-
-def _blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None) -> torch.Tensor:
-    """:func:`blur_light_source` without the check of ``sigma``, for callers whose sigma is
-    already checked (BrightnessPeak's, from a checked record)."""
+    if check_input:
+        check_parameter(sigma, "sigma", POSITIVE)
     sigma = torch.as_tensor(sigma, dtype=light.dtype, device=light.device).reshape(-1)
     size = 2 * math.ceil(3 * (float(sigma.max()) if max_sigma is None else float(max_sigma))) + 1
     if size < 3:
@@ -154,12 +162,6 @@ def _blur_separable_cv2(light: torch.Tensor, sigma: list[float], size: int) -> t
         taps = gaussian_taps(s, size)
         cv2.sepFilter2D(src[i], -1, taps, taps, dst=target[i], borderType=cv2.BORDER_CONSTANT)
     return out
-
-
-def channels_last(tensor: torch.Tensor) -> np.ndarray:
-    """The C-contiguous (B, H, W, C) numpy array of a CPU (B, C, H, W) tensor: a view where the
-    tensor is in ``torch.channels_last`` format, else a copy."""
-    return tensor.permute(0, 2, 3, 1).contiguous().numpy()
 
 
 def placement_grid(center_xy, side, angle, flip, image_size) -> torch.Tensor:

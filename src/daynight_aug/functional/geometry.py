@@ -28,8 +28,7 @@ import math
 import torch
 
 from .._checks import as_batch_param, check_tensor, require
-from . import kernels
-from .kernels import geometry as geometry_kernel
+from . import cpu
 
 __all__ = [
     "backproject",
@@ -429,8 +428,8 @@ def _sampled_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
     1 ulp of them (tested)."""
     if step == 1:
         return depth_to_normals_and_mask(depth, k)
-    if kernels.accepts(depth):
-        fused = geometry_kernel.stencil_normals(depth, k, step)
+    if cpu.accepts(depth):
+        fused = cpu.stencil_normals(depth, k, step)
         if fused is not None:
             return fused
     rows, cols = _sampled_pixels(depth.shape[2], depth.shape[3], step, depth.device)
@@ -500,7 +499,7 @@ def _refine_plane(points, normals, usable, n, h, cos_max: float, tolerance: floa
 
 def _fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerance: float):
     """:func:`ground_plane`'s fit from the sampled normals on (torch ops; on CPU one kernel,
-    ``kernels.geometry.fit_ground``): ``(n (B, 3), estimate (B,), inlier count (B,), candidate
+    ``cpu.fit_ground``): ``(n (B, 3), estimate (B,), inlier count (B,), candidate
     count (B,))``."""
     b, _, hh, ww = depth.shape
     # float64 from here: the plane fits sum over all fitted pixels
@@ -582,9 +581,9 @@ def ground_plane(
 
     cos_max = math.cos(math.radians(max_angle_deg))
     fused = None
-    if kernels.accepts(depth_c, dtypes=(torch.float32, torch.float64)):  # the rest of the fit in one kernel
+    if cpu.accepts(depth_c, dtypes=(torch.float32, torch.float64)):  # the rest of the fit in one kernel
         tolerances = [f * inlier_tolerance for f in _REFINE_FACTORS]
-        fused = geometry_kernel.fit_ground(depth_c, k, step, allowed, normals_c, has_normal, cos_max, tolerances, inlier_tolerance)
+        fused = cpu.fit_ground(depth_c, k, step, allowed, normals_c, has_normal, cos_max, tolerances, inlier_tolerance)
     if fused is not None:
         n, estimate, inlier_count, n_candidates = fused
     else:

@@ -22,78 +22,28 @@ import functools
 import math
 import numbers
 
-import numpy as np
 import torch
-from scipy import stats
 
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, Interval, check_finite, check_parameter, check_tensor, check_values
-from .._rng import UNIFORM_BITS, UNIFORM_FLOOR, Generators, counter_uniform, normal, stream_keys, uniform
+from .._rng import Generators, counter_uniform, normal, stream_keys, uniform
+from ..constants import (
+    EXACT_POISSON_BELOW, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM, PACKED_CHANNELS, READ_GAUSSIAN, READ_NONE,
+    READ_TUKEY, SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
+)
+from . import cpu
 from .color import per_sample
+from .poisson_tables import NARROW_SPAN, TABLE_U_BINS, poisson_table_arrays
 
-EXACT_POISSON_BELOW = 64.0
-# Counter streams of one sample's noise (see ``counter_noise``), and the read-noise kinds.
-STREAM_SHOT, STREAM_READ, STREAM_ROW = 0, 1, 2
-PACKED_CHANNELS = 4  # a raw frame of 4 channels is a packed RGGB mosaic (unprocess.mosaic)
-READ_NONE, READ_GAUSSIAN, READ_TUKEY = 0, 1, 2
 # Largest supported ``exact_below``: its tables take 2.2 s to build and 63 MiB per process and
 # device (64: 0.5 s, 11 MiB; they grow as threshold**1.5). Above it the Gaussian regime's only
 # error, the Poisson skewness 1/sqrt(lam), is below 1/16.
 MAX_EXACT_POISSON_BELOW = 256.0
 
-# Bracketing table of the exact Poisson sampler (see ``poisson``): lambda step and u bins.
-_TABLE_LAMBDA_STEP = 1.0 / 32.0
-_TABLE_U_BINS = 2048
-# Poisson(h) terms kept when shifting a tabulated CDF by h < 1/32: P(B >= 7) < 1e-14.
-_SHIFT_TERMS = 7
-# Bracket width (counts) the sync-free finish's first window covers (98 % of ambiguous cells).
-_NARROW_SPAN = 4
-
-
-@functools.lru_cache(maxsize=8)
-def _poisson_table_arrays(threshold: float, u_bins: int = _TABLE_U_BINS) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Tables for exact Poisson inversion below ``threshold`` (numpy, built once per threshold).
-
-    With ``lam_j = j * step``, the bin edges ``u_m = m / M`` (``M = u_bins``; ``u_0`` the smallest uniform
-    ``2**-25``, ``u_M`` the largest, ``1 - 2**-24``: see :func:`daynight_aug._rng.uniform`) and
-    ``X(u, lam) = min{k : F(k; lam) > u}``:
-
-    * ``code[j, m]``, int16: ``X(u_m, lam_j)`` when it equals ``X(u_{m+1}, lam_{j+1})`` (then every
-      ``(u, lam)`` in the cell has that value, since ``X`` is non-decreasing in both), else
-      ``-1 - X(u_m, lam_j)`` (negative: the cell is ambiguous, its lower bracket encoded).
-    * ``cdf[j, c] = F(c - 7; lam_j)``, float64: the CDF with ``_SHIFT_TERMS`` leading zeros, so
-      ``F(k - i)`` for ``i <= _SHIFT_TERMS`` is a plain lookup.
-    * ``brackets``: for the sync-free finish, ``span`` (the largest ``X(u_{m+1}, lam_{j+1}) -
-      X(u_m, lam_j)`` of an ambiguous cell: how far a finish steps up), ``ambiguous`` (the
-      largest share of ambiguous cells in a row, which bounds the expected share of ambiguous
-      elements of any image) and ``wide`` (the same for cells spanning more than
-      :data:`_NARROW_SPAN`).
-
-    ``F`` is scipy's Poisson CDF in float64.
-    """
-    rows = int(math.ceil(threshold / _TABLE_LAMBDA_STEP)) + 2
-    lam = np.arange(rows) * _TABLE_LAMBDA_STEP
-    k_max = int(threshold + 12 * math.sqrt(threshold) + 40)
-    cdf = stats.poisson.cdf(np.arange(k_max)[None, :], lam[:, None])
-    edges = np.arange(u_bins + 1) / u_bins
-    edges[0], edges[-1] = UNIFORM_FLOOR, 1.0 - 2.0**-UNIFORM_BITS
-    inverse = np.stack([np.searchsorted(row, edges, side="right") for row in cdf])
-    lower, upper = inverse[:-1, :-1], inverse[1:, 1:]
-    ambiguous = lower != upper
-    code = np.where(ambiguous, -1 - lower, lower).astype(np.int16)
-    spans = np.where(ambiguous, upper - lower, 0)
-    brackets = {
-        "span": int(spans.max()),
-        "ambiguous": float(ambiguous.mean(axis=1).max()),
-        "wide": float((spans > _NARROW_SPAN).mean(axis=1).max()),
-    }
-    padded = np.pad(cdf[:-1], ((0, 0), (_SHIFT_TERMS, 0)))
-    return code, padded, brackets
-
 
 @functools.lru_cache(maxsize=8)
 def _poisson_tables(threshold: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(code, cdf)`` of :func:`_poisson_table_arrays` as tensors on ``device``."""
-    code, cdf, _ = _poisson_table_arrays(threshold)
+    """``(code, cdf)`` of :func:`~.poisson_tables.poisson_table_arrays` as tensors on ``device``."""
+    code, cdf, _ = poisson_table_arrays(threshold)
     return torch.from_numpy(code).to(device), torch.from_numpy(cdf).to(device)
 
 
@@ -109,16 +59,16 @@ def _exact_poisson_finish(h, u, row, start, cdf_table, width: int) -> torch.Tens
     h, u = h.double(), u.double()
     flat = cdf_table.view(-1)
     # padded column c holds F(c - 7), so F(start - i) sits at column start + 7 - i
-    first = row * cdf_table.shape[1] + start + _SHIFT_TERMS
+    first = row * cdf_table.shape[1] + start + SHIFT_TERMS
     weight = torch.exp(-h)  # P(0; h), then P(i; h) = P(i - 1; h) * h / i
     cdf = weight * flat.index_select(0, first)  # F(start; lam)
     cdf_below = weight * flat.index_select(0, first - 1)  # F(start - 1; lam)
-    for i in range(1, _SHIFT_TERMS):
+    for i in range(1, SHIFT_TERMS):
         weight = weight * h / i
         cdf += weight * flat.index_select(0, first - i)
         cdf_below += weight * flat.index_select(0, first - i - 1)
     pmf = cdf - cdf_below
-    lam = row.double() * _TABLE_LAMBDA_STEP + h
+    lam = row.double() * TABLE_LAMBDA_STEP + h
     return _step_up(start.double(), pmf, cdf, lam, u, width)
 
 
@@ -183,9 +133,9 @@ def _poisson_from_uniform(lam: torch.Tensor, u: torch.Tensor, exact_below: float
     """
     code_table, cdf_table = _poisson_tables(float(exact_below), lam.device)
     width = code_table.shape[1]
-    scaled = torch.clamp(lam * (1.0 / _TABLE_LAMBDA_STEP), 0.0, exact_below / _TABLE_LAMBDA_STEP)
+    scaled = torch.clamp(lam * (1.0 / TABLE_LAMBDA_STEP), 0.0, exact_below / TABLE_LAMBDA_STEP)
     row = scaled.int()  # floor: scaled >= 0, and multiplying by 1/step = 32 is exact
-    cell = (u * _TABLE_U_BINS).int().add_(row, alpha=width)
+    cell = (u * TABLE_U_BINS).int().add_(row, alpha=width)
     code = code_table.view(-1).index_select(0, cell)
     out = _finish_ambiguous(code.float(), code, row, scaled, u, cdf_table, float(exact_below))
     if any_gaussian:
@@ -201,27 +151,27 @@ def _finish_ambiguous(out, code, row, scaled, u, cdf_table, exact_below: float) 
 
     Elements are gathered into buffers of fixed size (``torch.nonzero_static``) and finished in
     windows of fixed width, so nothing depends on a count read back from the device: first every
-    ambiguous element, in a window of ``_NARROW_SPAN + 2`` counts; then those still short of
+    ambiguous element, in a window of ``NARROW_SPAN + 2`` counts; then those still short of
     their value (cells of a wider bracket, about 2 %), from there in a window of the table's
     largest bracket. A buffer holds ``n f + 8 sqrt(n f) + 64`` elements, ``f`` the table's
     largest per-row share of such cells, which bounds the expected share of any image; it
     overflows with probability below 1e-13 (Bernstein's inequality), and an overflow fails a device-side
     assert: never a wrong sample. (The 2 in each width covers float64 rounding at a bracket end.)
     """
-    _, _, brackets = _poisson_table_arrays(float(exact_below))
+    _, _, brackets = poisson_table_arrays(float(exact_below))
     n = out.numel()
     # one extra slot (n) in each: the writes of a buffer's padding entries go there
     value = torch.cat([out, out.new_zeros(1)])
     start = torch.cat([torch.where(code < 0, -1 - code.long(), code.long()), code.new_zeros(1, dtype=torch.long)])
     pending = torch.cat([code < 0, code.new_zeros(1, dtype=torch.bool)])
-    for share, width in ((brackets["ambiguous"], _NARROW_SPAN + 2), (brackets["wide"], brackets["span"] + 2)):
+    for share, width in ((brackets["ambiguous"], NARROW_SPAN + 2), (brackets["wide"], brackets["span"] + 2)):
         capacity = min(n, int(math.ceil(n * share + 8.0 * math.sqrt(n * share) + 64)))
         torch._assert_async(pending.sum() <= capacity, "daynight_aug: more ambiguous Poisson cells than expected")
         index = torch.nonzero_static(pending[:n], size=capacity, fill_value=n).squeeze(1)
         safe = torch.where(index < n, index, torch.zeros_like(index))
         pick = functools.partial(torch.index_select, dim=0, index=safe)
         row_a, begin = pick(row).long(), pick(start)
-        h = (pick(scaled).double() - row_a.double()) * _TABLE_LAMBDA_STEP
+        h = (pick(scaled).double() - row_a.double()) * TABLE_LAMBDA_STEP
         k = _exact_poisson_finish(h, pick(u), row_a, begin, cdf_table, width)
         done = k <= begin + width  # else the value lies beyond this window, at k or above
         value.index_copy_(0, index, k.float())
@@ -229,18 +179,6 @@ def _finish_ambiguous(out, code, row, scaled, u, cdf_table, exact_below: float) 
         pending.index_copy_(0, index, ~done)
     torch._assert_async(~pending[:n].any(), "daynight_aug: an ambiguous Poisson cell was left unfinished")
     return value[:n]
-
-
-# Giles (2010), "Approximating the erfinv function" (GPU Computing Gems Jade, ch. 10): the
-# single-precision polynomials of erfinv(x) / x in w = -log(1 - x**2), relative error < 4e-7;
-# multiplied here by sqrt(2) for the standard normal quantile, highest degree first.
-_ERFINV_CENTRAL = (2.81022636e-08, 3.43273939e-07, -3.5233877e-06, -4.39150654e-06, 0.00021858087,
-                   -0.00125372503, -0.00417768164, 0.246640727, 1.50140941)
-_ERFINV_TAIL = (-0.000200214257, 0.000100950558, 0.00134934322, -0.00367342844, 0.00573950773,
-                -0.0076224613, 0.00943887047, 1.00167406, 2.83297682)
-NORMAL_CENTRAL = tuple(c * math.sqrt(2.0) for c in _ERFINV_CENTRAL)
-NORMAL_TAIL = tuple(c * math.sqrt(2.0) for c in _ERFINV_TAIL)
-NORMAL_TAIL_FROM = 5.0  # w at which the tail polynomial takes over
 
 
 def _normal_quantile(u: torch.Tensor) -> torch.Tensor:
@@ -409,11 +347,15 @@ def counter_noise(
     bias_dn: torch.Tensor | None = None,
     quantize: bool = False,
     exact_below: float = EXACT_POISSON_BELOW,
+    fused: bool = True,
 ) -> torch.Tensor:
-    """Sensor noise on raw frames in DN from counter-based uniforms (torch reference path).
+    """Sensor noise on raw frames in DN from counter-based uniforms: what ImagingNoise adds.
 
-    ``R' = K Poisson(R / K) + N_read + N_row + bias``, then rounded if ``quantize``; the same
-    per element as ``functional.kernels.noise.noise_chain``. Trusts its (validated) inputs.
+    ``R' = K Poisson(R / K) + N_read + N_row + bias``, then rounded if ``quantize``. On the CPU
+    path (float32, no autograd, a per-channel ``bias_dn``) one fused pass
+    (:func:`daynight_aug.functional.cpu.noise_chain`), else torch ops (CUDA, and the reference
+    of the kernel's tests; ``fused=False`` forces them): the same per element, to float rounding.
+    Trusts its (validated) inputs: ImagingNoise checks its record once.
 
     Parameters
     ----------
@@ -437,7 +379,15 @@ def counter_noise(
         Round to integer DN (half to even).
     exact_below : float
         Exact-Poisson threshold in electrons (see :func:`poisson`).
+    fused : bool
+        False: always the torch ops.
     """
+    if fused and cpu.accepts(raw_dn) and (bias_dn is None or bias_dn.ndim == 2):
+        terms = dict(gain=gain, read=read, read_scale=read_scale, tukey_lambda=tukey_lambda, row_scale=row_scale)
+        unit = torch.ones(raw_dn.shape[0])  # the ISP's s_n, s_bit and g_n: unused without the ISP
+        out = cpu.noise_chain(raw_dn, seeds, unit, False, 1.0, 1.0, **terms, bias_dn=bias_dn, quantize=quantize, exact_below=exact_below)
+        if out is not None:
+            return out
     noisy = raw_dn
     if gain is not None:
         k = per_sample(gain, raw_dn)

@@ -475,23 +475,26 @@ def demosaic(raw: torch.Tensor) -> torch.Tensor:
 # pipelines
 
 
-def _check_params(params, batch: int) -> None:
+def check_unprocess_params(params, batch: int, name: str = "params") -> None:
+    """Raise ``TypeError``/``ValueError`` naming ``name`` unless ``params`` is an
+    :class:`UnprocessParams` record of ``batch`` samples with a finite ``rgb_to_cam`` and finite
+    positive gains (reads the record's values: a host sync where it is on CUDA)."""
     if not isinstance(params, UnprocessParams):
-        raise TypeError(f"params: expected UnprocessParams, got {type(params).__name__}")
+        raise TypeError(f"{name}: expected UnprocessParams, got {type(params).__name__}")
     if params.batch_size != batch:
         raise ValueError(
-            f"params: expected batch size {batch} (the image's), got {params.batch_size}"
+            f"{name}: expected batch size {batch} (the image's), got {params.batch_size}"
         )
     gains = (params.red_gain, params.blue_gain, params.brightness_gain)
     ok = bool(torch.isfinite(params.rgb_to_cam).all()) and all(
         bool((torch.isfinite(g) & (g > 0)).all()) for g in gains
     )
     if not ok:
-        raise ValueError("params: expected a finite rgb_to_cam and finite positive gains")
+        raise ValueError(f"{name}: expected a finite rgb_to_cam and finite positive gains")
 
 
 def unprocess(
-    image: torch.Tensor, params: UnprocessParams, mosaic: bool = True
+    image: torch.Tensor, params: UnprocessParams, mosaic: bool = True, check_input: bool = True
 ) -> torch.Tensor:
     """Inverse ISP: sRGB-encoded image -> camera-linear raw (Brooks et al. 2019, Sec. 3).
 
@@ -512,14 +515,21 @@ def unprocess(
         True (default): return the packed RGGB mosaic ``(B, 4, ceil(H/2), ceil(W/2))``, channels
         R, Gr, Gb, B (odd sizes are reflect-padded internally; pass ``(H, W)`` to ``process``).
         False: return the full camera-linear image ``(B, 3, H, W)``.
+    check_input : bool
+        False: the caller has checked ``image`` (finite, ``(B, 3, H, W)``, resampling overshoot
+        clamped) and ``params`` (:func:`check_unprocess_params`); no checks, no host sync.
 
     Returns
     -------
     torch.Tensor
         Camera-linear raw in [0, 1], same dtype as ``image`` (unbatched if ``image`` was).
     """
-    batched, unbatched = check_image(image, "image")
-    _check_params(params, batched.shape[0])
+    if check_input:
+        batched, unbatched = check_image(image, "image")
+        check_unprocess_params(params, batched.shape[0])
+    else:
+        unbatched = image.ndim == 3
+        batched = image[None] if unbatched else image
     raw = _unprocess(batched, params, mosaic)
     return raw[0] if unbatched else raw
 
@@ -558,7 +568,7 @@ def _check_size(size, raw: torch.Tensor) -> tuple[int, int]:
 
 
 def process(
-    raw: torch.Tensor, params: UnprocessParams, size: tuple[int, int] | None = None
+    raw: torch.Tensor, params: UnprocessParams, size: tuple[int, int] | None = None, check_input: bool = True
 ) -> torch.Tensor:
     """Forward ISP: camera-linear raw -> sRGB-encoded image (Brooks et al. 2019, Sec. 3).
 
@@ -582,26 +592,37 @@ def process(
     size : (int, int) or None
         Original image size ``(H, W)``; for a mosaic ``H`` is ``2h`` or ``2h - 1`` (``W`` likewise).
         None: ``(2h, 2w)`` for a mosaic, ``(H, W)`` for 3-channel raw.
+    check_input : bool
+        False: the caller has checked ``raw`` (finite, of a shape above) and ``params``; only
+        ``size`` is checked (no host sync).
 
     Returns
     -------
     torch.Tensor
         sRGB-encoded ``(B, 3, H, W)`` in [0, 1], same dtype as ``raw`` (unbatched if ``raw`` was).
     """
+    if check_input:
+        _check_raw(raw)
+    unbatched = raw.ndim == 3
+    batched = raw.unsqueeze(0) if unbatched else raw
+    H, W = _check_size(size, batched)
+    if check_input:
+        check_unprocess_params(params, batched.shape[0])
+    out = _process(batched, params, (H, W))
+    return out[0] if unbatched else out
+
+
+def _check_raw(raw) -> None:
+    """``raw`` a finite tensor of shape ``(B, 4, h, w)``, ``(B, 3, H, W)``, ``(4, h, w)`` or ``(3, H, W)``."""
     check_tensor(raw, "raw")
     if raw.ndim not in (3, 4) or raw.shape[-3] not in (3, 4):
         raise ValueError(
             "raw: expected shape (B, 4, h, w), (B, 3, H, W), (4, h, w) or (3, H, W), "
             f"got {tuple(raw.shape)}"
         )
-    unbatched = raw.ndim == 3
-    batched = raw.unsqueeze(0) if unbatched else raw
+    batched = raw.unsqueeze(0) if raw.ndim == 3 else raw
     _check_batched(batched, "raw", (3, 4))
     check_finite(batched, "raw")
-    H, W = _check_size(size, batched)
-    _check_params(params, batched.shape[0])
-    out = _process(batched, params, (H, W))
-    return out[0] if unbatched else out
 
 
 def _process(batched: torch.Tensor, params, size: tuple[int, int]) -> torch.Tensor:

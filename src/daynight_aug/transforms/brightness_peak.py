@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import geometry, kernels, shading
+from ..functional import cpu, geometry, shading
 from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
@@ -421,20 +421,12 @@ class BrightnessPeak(RandomTransform):
         mean_luma = torch.stack([luma for _, luma in copies])
         tinted = any(host.tinted.tolist())
         rgb = fn.cct_to_rgb(params.cct).to(device) if tinted else None
-        kernel = fn.cpu_kernels(copies[0][0])
-        lights = None
-        if kernel is not None:  # adjust and tint fused (functional.kernels.flare.prepare_light_)
-            tint = torch.where(params.tinted[:, None], fn.tint_scale(rgb), math.nan) if tinted else None
-            sources = [light for light, _ in copies]
-            lights = kernel.prepare_lights(sources, mean_luma, params.brightness, params.contrast, params.saturation, tint)
-        if lights is None:
-            lights = torch.stack([light for light, _ in copies])
-            lights = fn.adjust_light_source(lights, params.brightness, params.contrast, params.saturation, mean_luma)
-            if tinted:
-                lights = torch.where(params.tinted.reshape(-1, 1, 1, 1), fn.tint_light_source(lights, rgb), lights)
+        sources = [light for light, _ in copies]
+        tinted_flags = params.tinted if tinted else None
+        lights = fn.adjust_light_sources(sources, mean_luma, params.brightness, params.contrast, params.saturation, rgb, tinted_flags)
         to_working = self.light_resolution / BLUR_REFERENCE_SIZE
         largest = max(self.blur_range[1], *host.blur_sigma.tolist())  # batch-independent kernel
-        return fn._blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)  # sigma checked with params
+        return fn.blur_light_source(lights, params.blur_sigma * to_working, largest * to_working, check_input=False)  # checked record
 
     def _apply_validated(self, batched: torch.Tensor, params: BrightnessPeakParams, **aux) -> torch.Tensor:
         """The base class's, with the record as given (on the CPU where it was sampled) kept
@@ -559,7 +551,7 @@ class BrightnessPeak(RandomTransform):
     def _fused_shading_applies(self, image, metric_depth) -> bool:
         """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact
         normals, float32 CPU tensors without autograd, kernels enabled."""
-        return self.lighting == "physical" and self.normals == "exact" and kernels.accepts(image, metric_depth)
+        return self.lighting == "physical" and self.normals == "exact" and cpu.accepts(image, metric_depth)
 
     def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.

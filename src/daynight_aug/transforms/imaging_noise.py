@@ -11,10 +11,8 @@ from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_choice
 from .._rng import draw_seeds
 from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
-from ..functional import kernels
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
-from ..functional.kernels import noise as noise_kernel
 from ..params import Params
 from ..sampling import check_range, log_uniform, uniform
 from .base import RandomTransform, batch_size_of
@@ -198,21 +196,16 @@ class ImagingNoise(RandomTransform):
             checks["camera_index"] = Interval(0, len(self.profiles) - 1)
         check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in checks.items()})
         if self.isp == "unprocess":
-            unprocessing._check_params(params.isp, params.batch_size)
+            unprocessing.check_unprocess_params(params.isp, params.batch_size, f"{name}.isp")
 
     def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         if self.isp == "unprocess":
-            linear = unprocessing._unprocess(image, params.isp, mosaic=True)
+            linear = unprocessing.unprocess(image, params.isp, mosaic=True, check_input=False)
             raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
             noisy = self.add_noise(raw, params)
             linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
-            return unprocessing._process(linear, params.isp, tuple(image.shape[-2:]))
-        fused = self._fused(image, params, isp_in_kernel=True)
-        if fused is not None:
-            return fused
-        raw = gamma_isp._rgb_to_dark_raw(image, params.ratio, self.bit_depth)
-        noisy = self._torch_noise(raw, params)
-        return gamma_isp._dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
+            return unprocessing.process(linear, params.isp, tuple(image.shape[-2:]), check_input=False)
+        return gamma_isp.noisy_capture(image, params.ratio, params.noise_seed, self.bit_depth, **self._noise_terms(params, image))
 
     def add_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         """The configured noise on a raw frame in DN, shape ``(B, C, H, W)``; deterministic given params.
@@ -220,8 +213,7 @@ class ImagingNoise(RandomTransform):
         Uniforms are counter-based, from ``params.noise_seed`` (``functional.noise.counter_noise``):
         the same on CPU (fused kernel) and CUDA (torch ops), to float rounding.
         """
-        fused = self._fused(raw_dn, params, isp_in_kernel=False)
-        return fused if fused is not None else self._torch_noise(raw_dn, params)
+        return fn.counter_noise(raw_dn, params.noise_seed, **self._noise_terms(params, raw_dn))
 
     def _noise_terms(self, params: ImagingNoiseParams, like: torch.Tensor) -> dict:
         """The keyword arguments of ``functional.noise.counter_noise`` for this configuration and a
@@ -241,22 +233,6 @@ class ImagingNoise(RandomTransform):
             "quantize": self.quantize,
             "exact_below": self.exact_poisson_below,
         }
-
-    def _torch_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
-        """:meth:`add_noise` as torch ops (CUDA, fallback, and the kernels' test reference)."""
-        return fn.counter_noise(raw_dn, params.noise_seed, **self._noise_terms(params, raw_dn))
-
-    def _fused(self, data: torch.Tensor, params: ImagingNoiseParams, isp_in_kernel: bool) -> torch.Tensor | None:
-        """The fused CPU kernel on ``data`` (an image if ``isp_in_kernel``, else raw DN); None where
-        it does not apply (not on CPU, kernels disabled or failed: see ``functional.kernels``)."""
-        if not kernels.accepts(data):  # CPU float32, no autograd
-            return None
-        terms = self._noise_terms(params, data)
-        if terms["bias_dn"] is not None and terms["bias_dn"].ndim != 2:
-            return None  # a colour bias tiled over a full mosaic is not per channel: torch path
-        return noise_kernel.fused_noise(
-            data, params.noise_seed, params.ratio, isp_in_kernel, self.white_level, gamma_isp.G_N, **terms
-        )
 
     def config(self) -> dict:
         """JSON-safe constructor arguments; ``ImagingNoise(**config)`` rebuilds this transform.

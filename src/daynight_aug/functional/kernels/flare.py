@@ -14,11 +14,9 @@ it, so a pixel's value never depends on the light elsewhere on its row.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from ..color import POW_FLOOR
-from ..flare import BANK_GAMMA, LUMA, channels_last
-from . import jit, run
+from ...constants import LUMA, POW_FLOOR
+from . import jit
 from .fastmath import exp_, log_, power_
 
 _FLOOR = np.float32(POW_FLOOR)
@@ -208,85 +206,3 @@ def encode_(light, out, exponent):
         power_(x, exponent, _ENCODE_FLOOR, work, v)
         for i in range(n):
             dst[i] = v[i] if x[i] > _ZERO else _ZERO
-
-
-def per_sample_array(value, batch: int) -> np.ndarray | None:
-    """A scalar or ``(B,)`` value as a float32 ``(B,)`` array, None for any other shape."""
-    if isinstance(value, (int, float)):
-        return np.full(batch, value, np.float32)
-    t = torch.as_tensor(value, dtype=torch.float32)
-    if t.ndim == 0:
-        t = t.expand(batch)
-    if t.shape != (batch,):
-        return None
-    return t.contiguous().numpy()
-
-
-def composite(image, light_sum, darken, gamma, rolloff: bool, exposure=None) -> torch.Tensor | None:
-    """:func:`composite_` on CPU float32 (B, C, H, W) tensors (``flare.composite_gamma``'s
-    arguments); None where it does not apply (per-sample values of another shape, a light sum
-    of another shape) or the kernel failed."""
-    b = image.shape[0]
-    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape:
-        return None
-    exposure = 1.0 if exposure is None else exposure
-    d, g, e = (per_sample_array(v, b) for v in (darken, gamma, exposure))
-    if d is None or g is None or e is None:
-        return None
-    inv_g = np.float32(1.0) / g  # float32 division: as the torch path rounds it (IEEE), without two torch ops
-    image = image.contiguous()
-    out = torch.empty_like(image)
-    done = run(composite_, image.numpy(), channels_last(light_sum), out.numpy(), d, g, inv_g, e, bool(rolloff))
-    return out if done else None
-
-
-def meter(image, light_sum, darken, gamma) -> torch.Tensor | None:
-    """The mean metered luminance (B,) float64 of ``flare.auto_exposure`` by :func:`meter_`, or None
-    (as :func:`composite`)."""
-    b = image.shape[0]
-    d, g = per_sample_array(darken, b), per_sample_array(gamma, b)
-    if image.ndim != 4 or image.shape[1] != 3 or light_sum.shape != image.shape or d is None or g is None:
-        return None
-    sums = np.zeros(b, np.float64)
-    done = run(meter_, image.contiguous().numpy(), channels_last(light_sum), d, g, sums)
-    return torch.from_numpy(sums / (image.shape[-2] * image.shape[-1])) if done else None
-
-
-def prepare_lights(sources, mean_luma, brightness, contrast, saturation, tint=None) -> torch.Tensor | None:
-    """:func:`prepare_light_` of each ``sources[i]`` (3, S, S) into a (B, 3, S, S) tensor;
-    ``tint`` (B, 3) ``rgb / Y(rgb)`` with NaN rows for untinted samples, or None. None where
-    the kernel failed."""
-    b = len(sources)
-    factors = [per_sample_array(v, b) for v in (mean_luma, brightness, contrast, saturation)]
-    if any(f is None for f in factors):
-        return None
-    tint = np.full((b, 3), np.nan, np.float32) if tint is None else tint.float().contiguous().numpy()
-    out = torch.empty(b, *sources[0].shape, memory_format=torch.channels_last)
-    target = channels_last(out)
-    for i, source in enumerate(sources):
-        tinted = not np.isnan(tint[i, 0])
-        luma, bright, c, s = (f[i] for f in factors)  # float32 scalars
-        if not run(prepare_light_, source.contiguous().numpy(), target[i], luma, bright, c, s, tinted, tint[i]):
-            return None
-    return out
-
-
-def encode(light, gamma) -> torch.Tensor | None:
-    """``flare.encode_light_source`` of a CPU float32 (B, 3, S, S) tensor by :func:`encode_`,
-    or None (as :func:`composite`)."""
-    b = light.shape[0]
-    g = per_sample_array(gamma, b)
-    if g is None:
-        return None
-    exponent = g / np.float32(BANK_GAMMA)  # float32 division: as the torch path rounds it (IEEE)
-    if not light.is_contiguous(memory_format=torch.channels_last):
-        light = light.contiguous()
-    out = torch.empty_like(light)  # the same layout: the kernel works on the flat storage
-    if light.is_contiguous():
-        source, target = light.numpy().reshape(b, -1), out.numpy().reshape(b, -1)
-    else:  # channels last: its (B, H, W, C) view is C-contiguous
-        source, target = channels_last(light).reshape(b, -1), channels_last(out).reshape(b, -1)
-    for i in range(b):
-        if not run(encode_, source[i], target[i], exponent[i]):
-            return None
-    return out

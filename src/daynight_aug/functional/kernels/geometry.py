@@ -18,9 +18,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
-from . import jit, run
+from . import jit
 
 
 @jit(error_model="numpy")
@@ -85,23 +84,6 @@ def stencil_normals_(depth, k, step, normals, valid):
                 out_y[j] = sign * n1 / norm if ok else zero
                 out_z[j] = sign * n2 / norm if ok else zero
                 out_valid[j] = ok
-
-
-def pinhole_entries(intrinsics: torch.Tensor) -> np.ndarray:
-    """``(B, 5)`` float32 ``(fx, skew, cx, fy, cy)`` of upper-triangular ``(B, 3, 3)`` matrices."""
-    k = intrinsics.float()
-    return torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).contiguous().numpy()
-
-
-def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
-    """:func:`stencil_normals_` on CPU float32 ``depth`` (B, 1, H, W) and ``k`` (B, 3, 3):
-    ``(normals (B, 3, R, C), valid (B, 1, R, C))``, or None if the kernel failed."""
-    b, _, h, w = depth.shape
-    rows, cols = -(-(h - (step - 1) // 2) // step), -(-(w - (step - 1) // 2) // step)
-    normals = torch.empty(b, 3, rows, cols)
-    valid = torch.empty(b, 1, rows, cols, dtype=torch.bool)
-    done = run(stencil_normals_, depth[:, 0].contiguous().numpy(), pinhole_entries(k), step, normals.numpy(), valid[:, 0].numpy())
-    return (normals, valid) if done else None
 
 
 @jit
@@ -280,22 +262,3 @@ def fit_ground_(
     masked_median_(heights, candidates, start_h)
     out_h = np.empty(batch)  # the refined plane's height: not needed by the caller
     refine_plane_(points, nrm, usable, start_n, start_h, cos_max, tolerances, final, out_n, out_h, out_estimate, out_count)
-
-
-def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerances, final: float):
-    """:func:`fit_ground_` on CPU tensors: ``depth`` (B, 1, H, W), ``k`` (B, 3, 3),
-    ``allowed`` (B, 1, R, C) bool or a 0-dim True, ``normals`` (B, 3, R, C) and ``has_normal``
-    (B, 1, R, C). Returns ``(n (B, 3), estimate (B,), inlier count (B,), candidate count (B,))``
-    (float64, int64), or None if the kernel failed."""
-    b, _, rows, cols = normals.shape
-    entries = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).double().contiguous().numpy()
-    allowed, has_normal = allowed.expand(b, 1, rows, cols), has_normal.expand(b, 1, rows, cols)
-    out_n, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
-    out_count, out_candidates = torch.empty(b, dtype=torch.int64), torch.empty(b, dtype=torch.int64)
-    done = run(
-        fit_ground_, depth[:, 0].contiguous().numpy(), entries, int(step), allowed[:, 0].contiguous().numpy(),
-        normals.contiguous().numpy(), has_normal[:, 0].contiguous().numpy(), float(cos_max),
-        np.asarray(tolerances, np.float64), float(final),
-        out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
-    )
-    return (out_n, out_estimate, out_count, out_candidates) if done else None

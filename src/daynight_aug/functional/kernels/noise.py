@@ -13,18 +13,15 @@ shot and read streams, the sensor row for the row stream.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
-import torch
 
-from .. import noise as fn
-from ..noise import (
-    _SHIFT_TERMS, _TABLE_LAMBDA_STEP, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM, PACKED_CHANNELS,
-    READ_GAUSSIAN, READ_NONE, READ_TUKEY, STREAM_READ, STREAM_ROW, STREAM_SHOT,
+from ...constants import (
+    ISP_POW_FLOOR, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM, PACKED_CHANNELS, READ_GAUSSIAN, READ_NONE,
+    READ_TUKEY, SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
 )
-from . import jit, run
+from . import jit
 from .fastmath import exp_, log_, power_
 from .rng import stream_key, uniform
 
@@ -32,8 +29,8 @@ _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
 _T = tuple(np.float32(c) for c in NORMAL_TAIL)
 _LOG4 = np.float32(math.log(4.0))
 _TAIL_FROM = np.float32(NORMAL_TAIL_FROM)
-_INV_STEP = np.float32(1.0 / _TABLE_LAMBDA_STEP)
-_POW_FLOOR = np.float32(1e-12)  # functional.isp._FLOOR
+_INV_STEP = np.float32(1.0 / TABLE_LAMBDA_STEP)
+_POW_FLOOR = np.float32(ISP_POW_FLOOR)
 
 
 @jit
@@ -97,16 +94,8 @@ CODE_U_BINS = 256
 _CODE_U_BINS = np.float32(CODE_U_BINS)
 
 
-@functools.lru_cache(maxsize=8)
-def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(code, cdf)`` for :func:`shot_noise_`: ``noise._poisson_table_arrays``' code table at
-    :data:`CODE_U_BINS` u bins and its float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
-    code, cdf, _ = fn._poisson_table_arrays(float(exact_below), CODE_U_BINS)
-    return code, cdf
-
-
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
-_INV_INTEGER = tuple(1.0 / max(i, 1) for i in range(_SHIFT_TERMS))
+_INV_INTEGER = tuple(1.0 / max(i, 1) for i in range(SHIFT_TERMS))
 
 
 @jit
@@ -127,19 +116,19 @@ def poisson_finish(lam, u, column, cdf, columns):
     ``cdf`` is the flattened CDF table, ``columns`` its row length."""
     scaled = np.float64(lam * _INV_STEP)
     row = np.uint64(scaled)
-    h = (scaled - np.float64(row)) * _TABLE_LAMBDA_STEP
+    h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
     at = row * np.uint64(columns) + np.uint64(column)
     weight = exp_minus(h)  # P(0; h), then P(i; h) = P(i - 1; h) h / i
     cdf_k = weight * cdf[at]
     cdf_below = weight * cdf[at - np.uint64(1)]
-    for i in range(1, _SHIFT_TERMS):
+    for i in range(1, SHIFT_TERMS):
         weight = weight * h * _INV_INTEGER[i]
         cdf_k += weight * cdf[at - np.uint64(i)]
         cdf_below += weight * cdf[at - np.uint64(i + 1)]
     pmf = cdf_k - cdf_below
-    mean = np.float64(row) * _TABLE_LAMBDA_STEP + h
+    mean = np.float64(row) * TABLE_LAMBDA_STEP + h
     u64 = np.float64(u)
-    k = np.int64(column) - _SHIFT_TERMS
+    k = np.int64(column) - SHIFT_TERMS
     while cdf_k <= u64:
         k += 1
         pmf = pmf * (mean / k)
@@ -224,11 +213,11 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
         row = np.uint64(lam[x] * _INV_STEP)
         u64 = np.float64(u[x])
         at = row * stride
-        start = at + np.uint64(cell[x] + _SHIFT_TERMS)
+        start = at + np.uint64(cell[x] + SHIFT_TERMS)
         # two steps up the (non-decreasing) row from three independent loads
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
         column = start - at + np.uint64(below_0) + np.uint64(below_1)
-        value[x] = np.float32(np.int64(column) - _SHIFT_TERMS) * k
+        value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
         pending[n_finish] = x  # overwrites only entries already read
         cell[x] = column
         n_finish += np.int64((below_1 & below_2) | (cdf[at + stride + column] <= u64))
@@ -314,31 +303,3 @@ def noise_chain(
                     for x in range(width):
                         value[x] = min(value[x], np.float32(1.0))
                 out[b, c, y] = value
-
-
-def fused_noise(
-    data: torch.Tensor, seeds: torch.Tensor, ratio: torch.Tensor, gamma_isp: bool, white_level: float, g_n: float,
-    *, gain, read, read_scale, tukey_lambda, row_scale, bias_dn, quantize, exact_below,
-) -> torch.Tensor | None:
-    """:func:`noise_chain` on a CPU float32 ``(B, C, H, W)`` tensor; None if the kernel failed.
-
-    The keyword arguments are those of :func:`daynight_aug.functional.noise.counter_noise`
-    (None: that term is off); ``gamma_isp`` also runs the gamma ISP in and out (``data`` is then
-    an image, else raw DN), with white level ``white_level`` (DN) and gamma ``g_n``.
-    """
-    batch, channels = data.shape[:2]
-
-    def per_sample(value):
-        return (torch.zeros(batch) if value is None else value).float().contiguous().numpy()
-
-    bias = torch.zeros(batch, channels) if bias_dn is None else bias_dn
-    code, cdf_table = poisson_tables(float(exact_below))
-    out = torch.empty_like(data)
-    done = run(
-        noise_chain, data.contiguous().numpy(), out.numpy(), gamma_isp, per_sample(ratio), per_sample(gain),
-        per_sample(read_scale), per_sample(tukey_lambda), per_sample(row_scale), bias.float().contiguous().numpy(),
-        seeds.to(torch.int64).contiguous().numpy().view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
-        np.float32(white_level), np.float32(g_n), np.float32(1.0 / g_n), np.float32(exact_below),
-        code, cdf_table,
-    )
-    return out if done else None

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..._rng import GAMMA, MIX_1, MIX_2, UNIFORM_BITS, UNIFORM_FLOOR
+from ...constants import GAMMA, MIX_1, MIX_2, UNIFORM_BITS, UNIFORM_FLOOR
 from . import jit
 
 _GAMMA, _MIX_1, _MIX_2 = np.uint64(GAMMA), np.uint64(MIX_1), np.uint64(MIX_2)

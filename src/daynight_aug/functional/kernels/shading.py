@@ -26,9 +26,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..color import POW_FLOOR
-from . import jit, run
-from .geometry import pinhole_entries
+from ...constants import POW_FLOOR
+from ..cpu import pinhole_entries, run
+from . import jit
 from .fastmath import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
