@@ -291,6 +291,23 @@ def test_vectorised_log_and_exp_match_float64():
     assert np.abs(exp / np.exp(y.astype(np.float64)) - 1).max() < 2e-7
 
 
+def test_the_written_out_log_and_exp_coefficients_are_the_chebyshev_least_squares_fits():
+    from daynight_aug.functional.kernels import fastmath
+
+    def fit(function, low, high, degree):  # highest degree first, as the kernels take them
+        nodes = (np.cos(np.linspace(0.0, np.pi, 64 * degree)) + 1.0) / 2.0 * (high - low) + low
+        return np.polynomial.polynomial.polyfit(nodes, function(nodes), degree)[::-1]
+
+    for written, fresh in (
+        (fastmath._LOG1P, fit(np.log1p, math.sqrt(0.5) - 1.0, math.sqrt(2.0) - 1.0, 7)),
+        (fastmath._EXP, fit(np.exp, -math.log(2.0) / 2, math.log(2.0) / 2, 6)),
+    ):
+        written = np.array(written, dtype=np.float64)  # a refit here may round 1 float32 ulp apart
+        assert np.all(np.abs(written - fresh) <= np.spacing(np.abs(fresh).astype(np.float32)))
+    assert fastmath._LN2 == np.float32(math.log(2.0)) and fastmath._INV_LN2 == np.float32(1 / math.log(2.0))
+    assert fastmath._LN2_LO == np.float32(math.log(2.0) - 0.693359375)
+
+
 def test_a_kernel_numba_cannot_compile_for_some_arguments_still_runs_for_others(monkeypatch):
     """A kernel that fails to compile for one set of argument types (an int64 record field, say)
     is not tried again for those types, and still runs for valid float32 ones."""

@@ -4,33 +4,33 @@
 Range reduction by the float32 bit layout: ``log x = e log 2 + log1p(m - 1)`` with the mantissa
 ``m`` in ``[sqrt(1/2), sqrt(2))``, and ``exp x = 2**n exp(r)`` with ``|r| <= log(2) / 2``. The
 polynomials are least-squares fits at Chebyshev nodes (degree 7 for log1p, 6 for exp: below
-float32 rounding there, so higher degrees only cost time), made at
-import; error below 4e-7 absolute for log (relative where |log x| > 1) and 2e-7 relative
+float32 rounding there, so higher degrees only cost time), written out as float32 constants so
+that the kernels give the same bits on every CPU; error below 4e-7 absolute for log (relative where |log x| > 1) and 2e-7 relative
 for exp (tested against float64).
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from . import jit
 
 
-def _fit(function, low: float, high: float, degree: int) -> tuple:
-    """Float32 coefficients, highest degree first, of a least-squares fit at Chebyshev nodes."""
-    nodes = (np.cos(np.linspace(0.0, np.pi, 64 * degree)) + 1.0) / 2.0 * (high - low) + low
-    coefficients = np.polynomial.polynomial.polyfit(nodes, function(nodes), degree)
-    return tuple(np.float32(c) for c in coefficients[::-1])
-
-
-_LOG1P = _fit(np.log1p, math.sqrt(0.5) - 1.0, math.sqrt(2.0) - 1.0, 7)
-_EXP = _fit(np.exp, -math.log(2.0) / 2, math.log(2.0) / 2, 6)
-_LN2 = np.float32(math.log(2.0))
+# Least-squares fits at Chebyshev nodes (log1p on [sqrt(1/2) - 1, sqrt(2) - 1], degree 7; exp on
+# [-ln(2)/2, ln(2)/2], degree 6), highest degree first, rounded to float32 and written out: a fit
+# made at import would go through LAPACK and numpy's vectorised log1p/exp, whose last bits differ
+# between CPUs. tests/test_kernels.py refits them.
+_LOG1P = tuple(np.float32(c) for c in (
+    0.11590763926506042, -0.18854333460330963, 0.20655708014965057, -0.24886178970336914,
+    0.33299556374549866, -0.5000199675559998, 1.0000040531158447, 6.45382272068673e-08,
+))
+_EXP = tuple(np.float32(c) for c in (
+    0.0013948619598522782, 0.008375159464776516, 0.041666217148303986, 0.16666415333747864, 0.5, 1.0, 1.0,
+))
+_LN2 = np.float32(0.6931471824645996)  # float32(ln 2)
 _LN2_HI = np.float32(0.693359375)  # exact in few bits, so n * _LN2_HI is exact
-_LN2_LO = np.float32(math.log(2.0) - 0.693359375)
-_INV_LN2 = np.float32(1.0 / math.log(2.0))
+_LN2_LO = np.float32(-0.00021219444170128554)  # float32(ln 2 - _LN2_HI)
+_INV_LN2 = np.float32(1.4426950216293335)  # float32(1 / ln 2)
 _EXP_LOW, _EXP_HIGH = np.float32(-87.0), np.float32(88.0)  # float32 normal range
 _SQRT2_MANTISSA = 0x3504F3  # mantissa bits of float32(sqrt(2)): above them m is halved
 
