@@ -42,8 +42,8 @@ _SIN_TERMS = tuple((-1.0) ** n / math.factorial(2 * n + 1) for n in range(9))
 
 def _horner(coefficients, x: np.ndarray) -> np.ndarray:
     """``sum_n coefficients[n] x**n`` by Horner's rule (one rounded ``*`` and ``+`` per term)."""
-    out = np.full_like(x, coefficients[-1])
-    for c in coefficients[-2::-1]:
+    out = coefficients[-1] * x + coefficients[-2]
+    for c in coefficients[-3::-1]:
         out = out * x + c
     return out
 

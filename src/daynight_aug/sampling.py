@@ -10,6 +10,7 @@ are vectorised by instruction set and differ in the last bit between machines).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
@@ -19,6 +20,7 @@ import torch
 from . import _portable_math
 
 _GRID_BITS = 52  # k in [0, 2**52): the uniform (2k + 1) 2**-53 is exact in float64
+_GRID_STEP = 2.0 ** -(_GRID_BITS + 1)
 
 
 def check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
@@ -38,13 +40,19 @@ def unit_uniform(shape, generator=None) -> np.ndarray:
     ``(2k + 1) 2**-53`` for an integer ``k`` uniform on ``[0, 2**52)`` drawn from ``generator`` on
     its device: the midpoints of a ``2**-52`` grid, symmetric about 1/2, never 0 or 1.
     """
-    device = "cpu" if generator is None else generator.device
-    k = torch.randint(0, 2**_GRID_BITS, tuple(np.atleast_1d(shape)), generator=generator, device=device)
-    return (2 * k.cpu().numpy() + 1).astype(np.float64) * 2.0**-(_GRID_BITS + 1)
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    if generator is None or generator.device.type == "cpu":
+        k = torch.randint(0, 2**_GRID_BITS, shape, generator=generator).numpy()
+    else:
+        k = torch.randint(0, 2**_GRID_BITS, shape, generator=generator, device=generator.device).cpu().numpy()
+    return (k * 2 + 1) * _GRID_STEP  # the odd integer (< 2**53) converts to float64 exactly
 
 
 def _tensor(values: np.ndarray, dtype) -> torch.Tensor:
-    """float64 ``values`` rounded once to ``dtype``, as a CPU tensor."""
+    """float64 ``values`` rounded once (to nearest, as IEEE 754 converts) to ``dtype``, as a CPU
+    tensor."""
+    if dtype == torch.float32:  # numpy's conversion: the same rounding, without torch's overhead
+        return torch.from_numpy(np.ascontiguousarray(values, dtype=np.float32))
     return torch.from_numpy(np.ascontiguousarray(values)).to(dtype)
 
 
@@ -57,15 +65,21 @@ def uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
 
 def log_uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
     """Samples whose log is ``U(log min, log max)`` (the paper's intensity distributions)."""
-    lo, hi = _portable_math.log(np.array(bounds, dtype=np.float64))
+    lo, hi = _log_bounds(*(float(v) for v in bounds))
     return _tensor(_portable_math.exp(lo + (hi - lo) * unit_uniform(shape, generator)), dtype)
+
+
+@functools.lru_cache(maxsize=64)
+def _log_bounds(lo: float, hi: float) -> tuple[float, float]:
+    """``(log lo, log hi)`` by :func:`daynight_aug._portable_math.log`, once per range."""
+    return tuple(float(v) for v in _portable_math.log(np.array([lo, hi])))
 
 
 def normal(shape, generator=None, mean: float = 0.0, std: float = 1.0, dtype=torch.float32) -> torch.Tensor:
     """``N(mean, std**2)`` samples of ``shape`` by the Box-Muller transform (G. E. P. Box and
     M. E. Muller, Ann. Math. Statist. 29, 1958): ``sqrt(-2 log U1) cos(2 pi U2)`` per sample,
     ``U1`` of every element drawn first, then ``U2``."""
-    shape = tuple(np.atleast_1d(shape))
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
     u1, u2 = unit_uniform((2, *shape), generator)
     z = np.sqrt(-2.0 * _portable_math.log(u1)) * _portable_math.cos_sin_turns(u2)[0]
     return _tensor(mean + std * z, dtype)

@@ -29,6 +29,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from .. import _portable_math
@@ -245,10 +246,9 @@ class ProfileTable:
         """
         log_gain = _portable_math.log(gain.double().numpy())  # float64 math with the same bits on every CPU
         z = normal((3, gain.shape[0]), generator, dtype=torch.float64).numpy()
-        scales = []
-        for i, key in enumerate(("gaussian_read", "tukey_read", "row")):
-            slope, bias, sigma = self._fits[key][camera_index].numpy().T
-            scales.append(torch.from_numpy(_portable_math.exp(slope * log_gain + bias + sigma * z[i])).float())
+        fits = np.stack([self._fits[key][camera_index].numpy() for key in ("gaussian_read", "tukey_read", "row")])
+        slope, bias, sigma = fits.transpose(2, 0, 1)  # (3, B) each
+        scales = torch.from_numpy(_portable_math.exp(slope * log_gain + bias + sigma * z)).float()
         pick = torch.from_numpy(unit_uniform(gain.shape[0], generator))
         slot = torch.floor(pick * self._lambda_counts[camera_index]).long()
         lambdas = self._lambdas[camera_index, slot].float()

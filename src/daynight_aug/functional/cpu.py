@@ -204,9 +204,9 @@ def blur(light, taps) -> torch.Tensor | None:
     source = channels_last(light).reshape(b, h, w * c)
     out = torch.empty(light.shape, memory_format=torch.channels_last)
     target = channels_last(out).reshape(b, h, w * c)
-    rows = np.empty((h, w * c), dtype=np.float32)
+    row = np.empty(w * c, dtype=np.float32)
     for i in range(b):
-        if not run(flare_kernels.blur_, source[i], taps[i], c, rows, target[i]):
+        if not run(flare_kernels.blur_, source[i], taps[i], c, row, target[i]):
             return None
     return out
 

@@ -209,26 +209,30 @@ def encode_(light, out, exponent):
 
 
 @jit
-def blur_(source, taps, channels, rows, out):
-    """Separable Gaussian blur of one channels-last image, zero outside: ``rows`` = ``source``
-    correlated with ``taps`` along x, then ``out`` = ``rows`` correlated along y. ``source``,
-    ``rows`` and ``out`` are (H, W * C) float32 with ``channels`` = C; ``taps`` has odd length.
-    Each output is ``sum_k taps[k] v[k]`` added from ``k = 0`` up, one rounded product and sum
-    per tap, so the same bits on every CPU (OpenCV's ``sepFilter2D`` picks its SIMD code by
-    CPU, with FMA on AVX2, and differs in the last bit)."""
+def blur_(source, taps, channels, row, out):
+    """Separable Gaussian blur of one channels-last image, zero outside: for each row, ``row`` =
+    the rows of ``source`` around it weighted by ``taps`` (along y), then ``out``'s row = ``row``
+    correlated with ``taps`` along x. ``source`` and ``out`` are (H, W * C) float32 with
+    ``channels`` = C, ``row`` a (W * C,) scratch row; ``taps`` has odd length. Each output is
+    ``sum_k taps[k] v[k]`` added from ``k = 0`` up, one rounded product and sum per tap, so the
+    same bits on every CPU (OpenCV's ``sepFilter2D`` picks its SIMD code by CPU, with FMA on
+    AVX2, and differs in the last bit). One scratch row: the pass stays in the L1/L2 cache."""
     height, width = source.shape
     radius = taps.size // 2
     for y in range(height):
-        src, acc = source[y], rows[y]
-        acc[:] = _ZERO
-        for k in range(taps.size):
-            t, shift = taps[k], (k - radius) * channels
-            for j in range(max(0, -shift), min(width, width - shift)):
-                acc[j] += t * src[j + shift]
-    for y in range(height):
-        acc = out[y]
-        acc[:] = _ZERO
+        row[:] = _ZERO
         for k in range(max(0, radius - y), min(taps.size, height + radius - y)):
-            t, src = taps[k], rows[y + k - radius]
-            for j in range(width):
-                acc[j] += t * src[j]
+            _add_scaled_(row, taps[k], source[y + k - radius])
+        out[y, :] = _ZERO
+        for k in range(taps.size):
+            shift = (k - radius) * channels
+            lo, hi = max(0, -shift), min(width, width - shift)
+            _add_scaled_(out[y, lo:hi], taps[k], row[lo + shift : hi + shift])
+
+
+@jit
+def _add_scaled_(acc, t, values):
+    """``acc += t * values`` over 1-D float32 arrays of one length (a loop from 0 that LLVM
+    vectorises; one rounded product and sum per element)."""
+    for j in range(acc.size):
+        acc[j] += t * values[j]
