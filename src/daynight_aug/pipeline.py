@@ -270,8 +270,9 @@ class DayToNight:
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
 
-        ``aux`` (depth, intrinsics, camera_height, flat_ground) goes to BrightnessPeak; with depth,
-        the returned record holds the resolved metric scale and light positions.
+        ``aux`` (depth, intrinsics, camera_height, flat_ground, avoid) goes to BrightnessPeak; with
+        depth, the returned record holds the resolved metric scale and light positions, with
+        ``avoid`` the light centres moved off the objects (:meth:`BrightnessPeak.resolve`).
         """
         batched, was_unbatched = check_image(image)
         b = batched.shape[0]
@@ -282,7 +283,7 @@ class DayToNight:
         else:
             params = self.sample_params(b, generator)
         params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
-        out = self._apply_validated(batched, params, aux)
+        out = self._apply_validated(batched, params, self.bpg.apply_aux(aux))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 

@@ -27,6 +27,10 @@ class RandomTransform:
     ``(3, H, W)`` inputs and float16/bfloat16 dtypes.
     """
 
+    # Auxiliary inputs of ``__call__`` that only ``resolve`` reads: the record then holds what
+    # they decided, so ``apply`` replays it without them.
+    resolve_only: tuple[str, ...] = ()
+
     def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> Params:
         raise NotImplementedError
 
@@ -72,13 +76,17 @@ class RandomTransform:
         batched, was_unbatched = check_image(image)
         params = self.resolve(self.sample_params(batched.shape[0], generator), batched, **aux)
         self.check_params(params)
-        out = self._apply_validated(batched, params, **aux)
+        out = self._apply_validated(batched, params, **self.apply_aux(aux))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
     def resolve(self, params: Params, image: torch.Tensor, **aux) -> Params:
         """Fill in the parts of a record that depend on the data (e.g. depth); default: none."""
         return params
+
+    def apply_aux(self, aux: dict) -> dict:
+        """The auxiliary inputs of a call that ``apply`` takes: all but :attr:`resolve_only`."""
+        return {k: v for k, v in aux.items() if k not in self.resolve_only}
 
 
 def _float_fields(params: Params) -> dict[str, torch.Tensor]:

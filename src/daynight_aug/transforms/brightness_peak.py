@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import geometry, kernels, shading
+from ..functional import geometry, kernels, placement, shading
 from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
@@ -49,7 +49,8 @@ class BrightnessPeakParams(Params):
         the light-source augmentation of the paper's appendix.
     tinted (bool), cct (K): the light source recoloured to that colour temperature when tinted.
     light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1).
-    light_mask : (B, N) which of the N slots hold a light.
+    light_mask : (B, N) which of the N slots hold a light (``resolve(avoid=...)`` turns off
+        the lights that find no room beside the objects).
     light_depth_fraction : (B, N) the placement draw of each light, in (0, 1]: its depth as a
         fraction of the allowed range (``placement="paper"``), or its height within the
         street-lamp or headlight height range (``placement="height"``); see ``resolve``.
@@ -214,8 +215,10 @@ class BrightnessPeak(RandomTransform):
     ``flat_ground=True`` without depth assumes a level ground plane at ``camera_height`` (and
     KITTI-like intrinsics if none are given) so images without depth still get road reflections.
     Invalid depth (0, inf, NaN) gets no reflection. Without depth only the light sources are
-    composited.
+    composited. ``avoid=`` (``__call__``, :meth:`resolve`) keeps the lights off labelled objects.
     """
+
+    resolve_only = ("avoid",)
 
     def __init__(
         self,
@@ -561,14 +564,22 @@ class BrightnessPeak(RandomTransform):
         normals, float32 CPU tensors without autograd, kernels enabled."""
         return self.lighting == "physical" and self.normals == "exact" and kernels.accepts(image, metric_depth)
 
-    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
+    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False, avoid=None):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.
 
-        Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
-        is resolved from its own depth only, so a batch gives its samples' records exactly.
-        The resolved fields are on the depth's device, the others where they were.
+        ``avoid``: labelled objects the lights spare, a bool mask ``(B, 1, H, W)`` or per-sample
+        ``(N, 4)`` xyxy pixel boxes (:func:`~daynight_aug.functional.placement.object_mask`):
+        light centres are moved off them and lights without room turned off
+        (:func:`~daynight_aug.functional.placement.spare_lights`), recorded in ``light_xy``,
+        ``light_mask`` and ``light_intensity``, so :meth:`apply` replays them without ``avoid``.
+
+        Without depth (and ``flat_ground=False``) the record is returned with only that done.
+        Each sample is resolved from its own depth only, so a batch gives its samples' records
+        exactly. The resolved fields are on the depth's device, the others where they were.
         """
         batched = image if image.ndim == 4 else image[None]
+        if avoid is not None:
+            params = placement.spare_lights(params, avoid, batched.shape[-2:])
         scene = self._scene(batched, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
             return params
