@@ -45,6 +45,16 @@ are read at apply time, not stored in the params, so replay records stay small a
 ``ReplayCompose.replay`` uses the depth and matrix passed to it (the transforms it rebuilds are
 not followed: pass the matrix of the image as it reaches this transform).
 
+Labelled objects
+----------------
+With ``avoid_labels=True`` the lights spare the labelled objects of the data dict
+(:func:`daynight_aug.functional.placement.spare_lights`): the ``bboxes`` (which
+``A.Compose(..., bbox_params=A.BboxParams(...))`` hands to every transform as normalised xyxy,
+whatever their format; boxes without ``bbox_params`` are refused, their format being unknown),
+and the non-zero pixels of ``mask`` and ``masks``. With ``images`` they apply to every image
+(Albumentations moves one set of labels with all of them). The placement is part of the
+recorded params, so ``ReplayCompose`` replays it. Boxes and masks pass through unchanged.
+
 Serialization
 -------------
 ``A.to_dict`` / ``A.from_dict`` (and ``A.save`` / ``A.load``) store the wrapped pipeline as its
@@ -58,6 +68,7 @@ pickles, for DataLoader workers started with ``spawn`` or ``forkserver``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 
@@ -81,6 +92,7 @@ import torch
 
 from .. import pipeline as _pipeline
 from .._checks import check_bool
+from ..functional import placement
 
 # 2.0.8: the release this adapter is tested with (pyproject's lower bound)
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than(albumentations.__version__, (2, 0, 8)):
@@ -114,6 +126,9 @@ class DayToNight(ImageOnlyTransform):
         intrinsics unless given) so images without depth still get road reflections.
     depth_key, intrinsics_key : str
         Data-dict keys read for the depth map and a per-sample camera matrix.
+    avoid_labels : bool
+        Keep the lights off the data's ``bboxes``, ``mask`` and ``masks`` objects (module
+        docstring); default off.
     **pipeline_kwargs
         ``bpg``, ``ing``, ``bpg_probability``, ``ing_probability``, ``seed`` of
         :class:`daynight_aug.DayToNight`, when ``pipeline`` is None. The pipeline seed is mixed
@@ -133,6 +148,7 @@ class DayToNight(ImageOnlyTransform):
         flat_ground: bool = False,
         depth_key: str = "depth",
         intrinsics_key: str = "intrinsics",
+        avoid_labels: bool = False,
         **pipeline_kwargs,
     ):
         # ReplayCompose rebuilds a recorded transform from its dict, which carries the instance id.
@@ -147,11 +163,13 @@ class DayToNight(ImageOnlyTransform):
         self.flat_ground = check_bool(flat_ground, "flat_ground")
         self.depth_key = str(depth_key)
         self.intrinsics_key = str(intrinsics_key)
+        self.avoid_labels = check_bool(avoid_labels, "avoid_labels")
 
     @property
     def targets(self):
-        # masks pass through; listing them lets A.Compose register a depth key declared as one
-        return {"image": self.apply, "images": self.apply_to_images, "mask": _unchanged}
+        # masks and boxes pass through; listing them lets A.Compose register a depth key declared
+        # as a mask, and boxes that avoid_labels reads
+        return {"image": self.apply, "images": self.apply_to_images, "mask": _unchanged, "bboxes": _unchanged}
 
     # -- parameters ------------------------------------------------------------------------------
 
@@ -165,7 +183,30 @@ class DayToNight(ImageOnlyTransform):
         """The pipeline's record for this call's images, as ``DayToNightParams.to_dict()``."""
         batch = 1 if "image" in data else len(data["images"])
         generator = torch.Generator().manual_seed(params["daynight_seed"])
-        return {"daynight_params": self.pipeline.sample_params(batch, generator).to_dict()}
+        record = self.pipeline.sample_params(batch, generator)
+        objects = self._label_objects(data, batch) if self.avoid_labels else None
+        if objects is not None:
+            record = dataclasses.replace(record, bpg=placement.spare_lights(record.bpg, objects, objects.shape[-2:]))
+        return {"daynight_params": record.to_dict()}
+
+    def _label_objects(self, data: dict, batch: int) -> torch.Tensor | None:
+        """The data's labelled objects as a bool mask ``(B, 1, H, W)`` (the union of its boxes
+        and masks, the same for every image), or None where it has none."""
+        h, w = _image_size(data)
+        objects = np.zeros((h, w), dtype=bool)
+        bboxes = data.get("bboxes")
+        if bboxes is not None and len(bboxes):
+            if "bboxes" not in self.processors:
+                raise ValueError(
+                    "bboxes: avoid_labels reads the boxes as A.Compose converts them, which needs their format: "
+                    "declare it, A.Compose([...], bbox_params=A.BboxParams(format=...))"
+                )
+            boxes = torch.from_numpy(np.asarray(bboxes, dtype=np.float64)[:, :4] * [w, h, w, h])  # normalised xyxy
+            objects |= placement.object_mask(boxes, 1, (h, w))[0].numpy()
+        for key in ("mask", "masks"):
+            if data.get(key) is not None and len(data[key]):
+                objects |= _mask_objects(data[key], key, (h, w))
+        return torch.from_numpy(objects).expand(batch, 1, h, w) if objects.any() else None
 
     def apply_with_params(self, params: dict, *args, **kwargs) -> dict:
         # Depth and intrinsics are routed from the data at apply time (also when replaying),
@@ -206,7 +247,7 @@ class DayToNight(ImageOnlyTransform):
     # -- serialization ---------------------------------------------------------------------------
 
     def get_transform_init_args_names(self) -> tuple[str, ...]:
-        return ("pipeline", "intrinsics", "camera_height", "flat_ground", "depth_key", "intrinsics_key")
+        return ("pipeline", "intrinsics", "camera_height", "flat_ground", "depth_key", "intrinsics_key", "avoid_labels")
 
     def get_transform_init_args(self) -> dict:
         try:
@@ -220,12 +261,14 @@ class DayToNight(ImageOnlyTransform):
             "flat_ground": self.flat_ground,
             "depth_key": self.depth_key,
             "intrinsics_key": self.intrinsics_key,
+            "avoid_labels": self.avoid_labels,
         }
 
     def __repr__(self) -> str:
         return (
             f"DayToNight(p={self.p}, pipeline={self.pipeline!r}, camera_height={self.camera_height}, "
-            f"flat_ground={self.flat_ground}, depth_key={self.depth_key!r}, intrinsics_key={self.intrinsics_key!r})"
+            f"flat_ground={self.flat_ground}, depth_key={self.depth_key!r}, intrinsics_key={self.intrinsics_key!r}, "
+            f"avoid_labels={self.avoid_labels})"
         )
 
 
@@ -368,6 +411,21 @@ def _channels_last(planar: np.ndarray) -> np.ndarray:
     for src, dst in zip(planar.reshape(-1, *planar.shape[-3:]), img.reshape(-1, *img.shape[-3:])):
         cv2.merge([np.ascontiguousarray(c) for c in src], dst)
     return img
+
+
+def _mask_objects(mask, key: str, size) -> np.ndarray:
+    """``(H, W)`` bool: the non-zero pixels of ``mask`` ``(H, W)`` or ``(H, W, C)`` (any channel),
+    or of ``masks`` ``(N, H, W)`` (an array or a list of ``(H, W)`` arrays; any of them)."""
+    h, w = size
+    array = np.asarray(mask)
+    if key == "mask" and array.ndim == 3 and array.shape[:2] == (h, w):
+        array = np.moveaxis(array, -1, 0)  # channels
+    elif key == "mask" and array.ndim == 2:
+        array = array[None]
+    if array.ndim != 3 or array.shape[1:] != (h, w):
+        expected = f"({h}, {w}) or ({h}, {w}, C)" if key == "mask" else f"(N, {h}, {w})"
+        raise ValueError(f"{key}: expected a shape of {expected} matching the image, got {array.shape}")
+    return (array != 0).any(0)
 
 
 def _depth_to_tensor(depth, batch: int, size, name: str) -> torch.Tensor:

@@ -45,9 +45,19 @@ nights differ from those of ``num_workers=0``: for nights independent of the wor
 ``daynight_aug.DayToNight`` with ``key=(epoch, index)``. The last record is kept in
 ``last_params`` (a :class:`~daynight_aug.DayToNightParams`) for logging;
 ``pipeline.apply(image, record, ...)`` replays it.
+
+Labels: with ``avoid_labels=True`` the lights spare the sample's labelled objects
+(:func:`daynight_aug.functional.placement.spare_lights`): every ``tv_tensors.BoundingBoxes``
+(any format; rotated boxes by their axis-aligned hull) and the non-zero pixels of every
+``tv_tensors.Mask`` (not a :class:`Depth`). For a batch ``(B, 3, H, W)`` a mask is per image,
+``(B, H, W)`` or ``(B, 1, H, W)``, and boxes are refused (they name no image). The record in
+``last_params`` holds the moved lights, so ``pipeline.apply`` replays them without the labels.
+The boxes and masks themselves pass through unchanged.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 from . import call_seed, camera_height_option, crop_intrinsics, flip_intrinsics, matrix_option, missing, older_than, resize_intrinsics
 
@@ -69,6 +79,7 @@ import torch
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 from .._rng import draw_seeds, generator_from_state, generator_state
+from ..functional import placement
 
 __all__ = ["DayToNight", "Depth", "Intrinsics"]
 
@@ -246,6 +257,9 @@ class DayToNight(v2.Transform):
     generator : torch.Generator, optional
         Stream of the per-call seeds; default one seeded with the pipeline seed (see the module
         docstring).
+    avoid_labels : bool
+        Keep the lights off the sample's ``BoundingBoxes`` and ``Mask`` objects (module
+        docstring); default off.
     **pipeline_kwargs
         ``bpg``, ``ing``, ``bpg_probability``, ``ing_probability``, ``seed`` when ``pipeline``
         is None.
@@ -253,7 +267,10 @@ class DayToNight(v2.Transform):
 
     _transformed_types = (torch.Tensor, PIL.Image.Image)
 
-    def __init__(self, pipeline=None, *, intrinsics=None, camera_height: float | None = 1.65, flat_ground: bool = False, generator: torch.Generator | None = None, **pipeline_kwargs):
+    def __init__(
+        self, pipeline=None, *, intrinsics=None, camera_height: float | None = 1.65, flat_ground: bool = False,
+        generator: torch.Generator | None = None, avoid_labels: bool = False, **pipeline_kwargs,
+    ):
         super().__init__()
         self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
         self.intrinsics = None if intrinsics is None else matrix_option(intrinsics, "intrinsics")
@@ -261,6 +278,7 @@ class DayToNight(v2.Transform):
             raise ValueError(f"intrinsics: expected a (3, 3) or (B, 3, 3) camera matrix in pixels, got shape {tuple(self.intrinsics.shape)}")
         self.camera_height = camera_height_option(camera_height)
         self.flat_ground = check_bool(flat_ground, "flat_ground")
+        self.avoid_labels = check_bool(avoid_labels, "avoid_labels")
         if generator is not None and not isinstance(generator, torch.Generator):
             raise TypeError(f"generator: expected a torch.Generator or None, got {type(generator).__name__}")
         self.generator = torch.Generator().manual_seed(self.pipeline.seed) if generator is None else generator
@@ -300,6 +318,9 @@ class DayToNight(v2.Transform):
             raise ValueError(f"image: expected a batch of at least one image, got shape {tuple(first.shape)}")
         seed = call_seed(self.pipeline.seed, int(draw_seeds(1, self.generator)[0]))
         record = self.pipeline.sample_params(batch, torch.Generator().manual_seed(seed))
+        objects = _label_objects(flat_inputs, batch, tuple(F.get_size(first))) if self.avoid_labels else None
+        if objects is not None:
+            record = dataclasses.replace(record, bpg=placement.spare_lights(record.bpg, objects, objects.shape[-2:]))
         self.last_params = record
         depth = next((x for x in flat_inputs if isinstance(x, Depth)), None)
         intrinsics = next((x for x in flat_inputs if isinstance(x, Intrinsics)), None)
@@ -340,7 +361,49 @@ class DayToNight(v2.Transform):
         super().__setstate__({**state, "generator": generator_from_state(state["generator"])})
 
     def extra_repr(self) -> str:
-        return f"pipeline={self.pipeline!r}, camera_height={self.camera_height}, flat_ground={self.flat_ground}"
+        return f"pipeline={self.pipeline!r}, camera_height={self.camera_height}, flat_ground={self.flat_ground}, avoid_labels={self.avoid_labels}"
+
+
+def _label_objects(flat_inputs, batch: int, size) -> torch.Tensor | None:
+    """The sample's labelled objects as a bool mask ``(B, 1, H, W)`` (the union of its boxes and
+    masks), or None where it has no ``BoundingBoxes`` or ``Mask``."""
+    boxes = [x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)]
+    masks = [x for x in flat_inputs if isinstance(x, tv_tensors.Mask) and not isinstance(x, Depth)]
+    if not boxes and not masks:
+        return None
+    objects = torch.zeros(batch, *size, dtype=torch.bool)
+    for box in boxes:
+        if tuple(box.canvas_size) != size:
+            raise ValueError(f"avoid_labels: BoundingBoxes.canvas_size {tuple(box.canvas_size)} does not match the image size {size}")
+        if batch != 1:
+            raise ValueError(
+                f"avoid_labels: BoundingBoxes name no image of the batch of {batch}; pass one image per call, "
+                f"or the objects as a Mask of shape ({batch}, H, W)"
+            )
+        objects |= placement.object_mask(_xyxy(box), 1, size)
+    for mask in masks:
+        objects |= _mask_objects(mask.as_subclass(torch.Tensor), batch, size)
+    return objects[:, None]
+
+
+def _xyxy(boxes) -> torch.Tensor:
+    """Float ``(N, 4)`` xyxy pixel boxes of ``tv_tensors.BoundingBoxes`` in any format (rotated
+    ones by the axis-aligned hull of their corners)."""
+    if boxes.format.value in ("XYXY", "XYWH", "CXCYWH"):
+        return F.convert_bounding_box_format(boxes, new_format=tv_tensors.BoundingBoxFormat.XYXY).as_subclass(torch.Tensor).float()
+    corners = F.convert_bounding_box_format(boxes, new_format=tv_tensors.BoundingBoxFormat.XYXYXYXY).as_subclass(torch.Tensor).float()
+    corners = corners.reshape(-1, 4, 2)
+    return torch.cat([corners.amin(1), corners.amax(1)], 1)
+
+
+def _mask_objects(mask: torch.Tensor, batch: int, size) -> torch.Tensor:
+    """``(B, H, W)`` bool: the non-zero pixels of a mask ``(..., H, W)`` (one image: the union of
+    its leading dimensions) or ``(B, H, W)`` / ``(B, 1, H, W)`` (a batch: one per image)."""
+    given = tuple(mask.shape)
+    if given[-2:] != size or (batch > 1 and given not in ((batch, *size), (batch, 1, *size))):
+        expected = f"(..., {size[0]}, {size[1]})" if batch == 1 else f"({batch}, {size[0]}, {size[1]}) or ({batch}, 1, {size[0]}, {size[1]})"
+        raise ValueError(f"avoid_labels: expected a Mask of shape {expected} matching the image, got {given}")
+    return (mask != 0).reshape(batch, -1, *size).any(1).cpu()
 
 
 def _is_plain(x) -> bool:
