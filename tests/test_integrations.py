@@ -195,6 +195,59 @@ def test_albumentations_replay_reproduces_exactly(A, adapters):
     assert np.array_equal(A.ReplayCompose.replay(result["replay"], image=image, depth=depth)["image"], result["image"])
 
 
+# objects for avoid_labels: a box (xyxy px) and a mask's columns
+LABEL_BOX, MASK_COLUMNS = (8, 4, 60, 40), slice(72, None)
+
+
+def labelled_centres(record):
+    """(lights, inside): the lit centres of a DayToNightParams and how many are on the objects."""
+    xy = record.bpg.light_xy[record.bpg.light_mask] * torch.tensor([W, H])
+    x0, y0, x1, y1 = LABEL_BOX
+    in_box = (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
+    return len(xy), int((in_box | (xy[:, 0] >= MASK_COLUMNS.start)).sum())
+
+
+def label_mask(dtype=np.uint8):
+    mask = np.zeros((H, W), dtype)
+    mask[:, MASK_COLUMNS] = 3
+    return mask
+
+
+@pytest.mark.parametrize("avoid_labels", [False, True])
+def test_albumentations_avoid_labels_routes_bboxes_and_masks(A, adapters, avoid_labels):
+    """On request the lights spare the boxes (any bbox_params format) and the masks' objects;
+    the labels pass through, and the recorded params replay without them. Off by default."""
+    from daynight_aug import DayToNightParams
+
+    transform = adapters.DayToNight(make_pipeline(ing_probability=0.0), avoid_labels=avoid_labels)
+    x0, y0, x1, y1 = LABEL_BOX
+    compose = A.ReplayCompose([transform], bbox_params=A.BboxParams(format="coco", label_fields=["labels"]))
+    compose.set_random_seed(1)
+    image, mask, lights, inside = day_image(), label_mask(), 0, 0
+    for _ in range(12):
+        out = compose(image=image, bboxes=[[x0, y0, x1 - x0, y1 - y0]], labels=[1], masks=[mask])
+        count, on = labelled_centres(DayToNightParams.from_dict(transform.params["daynight_params"]))
+        lights, inside = lights + count, inside + on
+        assert np.allclose(out["bboxes"], [[x0, y0, x1 - x0, y1 - y0]], atol=1e-4) and np.array_equal(out["masks"][0], mask)
+        assert np.array_equal(A.ReplayCompose.replay(out["replay"], image=image, bboxes=[], labels=[])["image"], out["image"])
+    assert lights > 12 and (inside == 0 if avoid_labels else inside > 0)
+
+
+def test_albumentations_avoid_labels_reads_a_mask_and_needs_bbox_params_for_boxes(A, adapters):
+    from daynight_aug import DayToNightParams
+
+    transform = adapters.DayToNight(make_pipeline(ing_probability=0.0), avoid_labels=True)
+    compose = A.Compose([transform], seed=2)
+    for _ in range(6):
+        compose(image=day_image(), mask=label_mask()[..., None])  # (H, W, 1)
+        record = DayToNightParams.from_dict(transform.params["daynight_params"])
+        xy = record.bpg.light_xy[record.bpg.light_mask] * W
+        assert (xy[:, 0] < MASK_COLUMNS.start).all()
+    with pytest.raises(ValueError, match="bbox_params"):
+        compose(image=day_image(), bboxes=np.array([[1.0, 2.0, 10.0, 12.0]]))
+    assert "avoid_labels=True" in repr(transform) and A.from_dict(A.to_dict(compose)).transforms[0].avoid_labels
+
+
 # -- torchvision v2 ---------------------------------------------------------------------------------
 
 
@@ -377,6 +430,47 @@ def test_torchvision_plain_tensor_depth_is_refused_not_ignored(tv):
         transform(uint8_chw(), torch.from_numpy(depth_np))  # plain image, plain depth
     out, label = transform(image, torch.tensor([3, 1]))
     assert out.shape == image.shape and torch.equal(label, torch.tensor([3, 1]))
+
+
+@pytest.mark.parametrize("avoid_labels", [False, True])
+def test_torchvision_avoid_labels_routes_boxes_and_masks(tv, avoid_labels):
+    """On request the lights spare the sample's BoundingBoxes (any format) and Mask objects, not
+    its Depth; the labels pass through, and last_params replays without them. Off by default."""
+    v2, tv_tensors, adapter = tv
+    k = default_intrinsics(H, W)[0]
+    transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), intrinsics=k, camera_height=None, avoid_labels=avoid_labels)
+    x0, y0, x1, y1 = LABEL_BOX
+    boxes = tv_tensors.BoundingBoxes([[(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0]], format="CXCYWH", canvas_size=(H, W))
+    mask = tv_tensors.Mask(torch.from_numpy(label_mask()))
+    depth = adapter.Depth(torch.full((H, W), 10.0))
+    image = tv_tensors.Image(uint8_chw().float() / 255)
+    lights = inside = 0
+    for _ in range(12):
+        out, got_boxes, got_mask, _ = transform(image, boxes, mask, depth)
+        count, on = labelled_centres(transform.last_params)
+        lights, inside = lights + count, inside + on
+        assert torch.equal(got_boxes, boxes) and torch.equal(got_mask, mask)
+        plain = image.as_subclass(torch.Tensor)
+        replay = transform.pipeline.apply(plain, transform.last_params, depth=depth.as_subclass(torch.Tensor)[None, None], intrinsics=k, camera_height=None)
+        assert torch.equal(replay, out.as_subclass(torch.Tensor))
+    assert lights > 12 and (inside == 0 if avoid_labels else inside > 0)
+
+
+def test_torchvision_avoid_labels_batches_take_masks_per_image_not_boxes(tv):
+    v2, tv_tensors, adapter = tv
+    transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), avoid_labels=True)
+    batch = torch.stack([uint8_chw(0), uint8_chw(1)]).float() / 255
+    masks = torch.zeros(2, H, W, dtype=torch.bool)
+    masks[0, :, : W // 2], masks[1, :, W // 2 :] = True, True  # image 0: left half, image 1: right half
+    transform(tv_tensors.Image(batch), tv_tensors.Mask(masks))
+    xy = transform.last_params.bpg.light_xy * W
+    lit = transform.last_params.bpg.light_mask
+    assert (xy[0][lit[0]][:, 0] >= W // 2).all() and (xy[1][lit[1]][:, 0] < W // 2).all()
+    boxes = tv_tensors.BoundingBoxes([[0, 0, 4, 4]], format="XYXY", canvas_size=(H, W))
+    with pytest.raises(ValueError, match="avoid_labels: BoundingBoxes name no image"):
+        transform(tv_tensors.Image(batch), boxes)
+    with pytest.raises(ValueError, match="avoid_labels: expected a Mask of shape"):
+        transform(tv_tensors.Image(batch), tv_tensors.Mask(masks[:1]))
 
 
 # -- optional dependencies ------------------------------------------------------------------------
