@@ -24,8 +24,9 @@ The rule (:func:`spare_objects`), per image:
    pixels. It lands at an offset in [0.05, 0.95] of a pixel from the allowed pixel's corner,
    so float32 fractions put it back in that pixel: applying the rule again changes nothing.
 4. The paper's count ``N_F`` is kept while the allowed area holds that many cores side by side
-   (``N_F pi r^2 <= allowed pixels``); otherwise only the first ``floor(allowed / (pi r^2))``
-   lights are kept (none where no pixel is allowed), the rest turned off in ``light_mask``.
+   (``N_F a <= allowed pixels``, ``a = max(pi r^2, 1)`` pixels a core); otherwise only the
+   first ``floor(allowed / a)`` lights are kept (none where no pixel is allowed), the rest
+   turned off in ``light_mask``.
 """
 
 from __future__ import annotations
@@ -159,10 +160,10 @@ def spare_objects(light_xy: torch.Tensor, light_mask: torch.Tensor, scale: torch
         if allowed.all():
             continue
         slots = torch.nonzero(mask[b]).flatten()
-        room = allowed.sum() / max(math.pi * radii[b] ** 2, 1.0)
-        mask[b, slots[int(min(len(slots), room)) :]] = False
-        kept = slots[: int(min(len(slots), room))]
-        if len(kept):
+        fit = min(len(slots), int(allowed.sum() / max(math.pi * radii[b] ** 2, 1.0)))  # cores side by side
+        mask[b, slots[fit:]] = False
+        kept = slots[:fit]
+        if fit:
             xy[b, kept] = _into_allowed(xy[b, kept], allowed)
     return xy.to(light_xy.device), mask.to(light_mask.device)
 
