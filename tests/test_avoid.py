@@ -195,5 +195,8 @@ def test_one_box_tensor_for_a_batch_is_refused_and_apply_takes_no_avoid():
     bp = BrightnessPeak(blob_bank())
     with pytest.raises(TypeError, match="list of B"):
         bp(day(2), avoid=torch.tensor([[0.0, 0.0, 4.0, 4.0]]))
-    with pytest.raises(TypeError, match="avoid"):  # apply replays a record; resolve places the lights
+    with pytest.raises(TypeError, match="avoid: apply replays a record"):  # resolve places the lights
         bp.apply(day(), bp.sample_params(1), avoid=box_mask())
+    d = DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), 0.0, 1.0, seed=0)  # refused even where BPG does not fire
+    with pytest.raises(TypeError, match="avoid: apply replays a record"):
+        d.apply(day(), d.sample_params(1), avoid=box_mask())

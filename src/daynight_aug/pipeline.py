@@ -242,6 +242,7 @@ class DayToNight:
         The record is validated first (:meth:`check_params`).
         """
         batched, was_unbatched = check_image(image)
+        self.bpg.check_apply_aux(aux)
         out = self._apply_validated(batched, params, aux)
         return out[0] if was_unbatched else out
 

@@ -55,6 +55,7 @@ class RandomTransform:
         """
         batched, was_unbatched = check_image(image)
         self.check_params(params)
+        self.check_apply_aux(aux)
         if params.batch_size != batched.shape[0]:
             raise ValueError(
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
@@ -87,6 +88,12 @@ class RandomTransform:
     def apply_aux(self, aux: dict) -> dict:
         """The auxiliary inputs of a call that ``apply`` takes: all but :attr:`resolve_only`."""
         return {k: v for k, v in aux.items() if k not in self.resolve_only}
+
+    def check_apply_aux(self, aux: dict) -> None:
+        """``TypeError`` naming an input of :attr:`resolve_only` given to ``apply``."""
+        for name in self.resolve_only:
+            if name in aux:
+                raise TypeError(f"{name}: apply replays a record, which holds what {name} decided; pass {name} to __call__ or resolve")
 
 
 def _float_fields(params: Params) -> dict[str, torch.Tensor]:
