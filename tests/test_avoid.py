@@ -7,6 +7,8 @@ import math
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daynight_aug import BrightnessPeak, BrightnessPeakParams, DayToNight, ImagingNoise
 from daynight_aug.functional import placement
@@ -200,3 +202,49 @@ def test_one_box_tensor_for_a_batch_is_refused_and_apply_takes_no_avoid():
     d = DayToNight(BrightnessPeak(blob_bank()), ImagingNoise(), 0.0, 1.0, seed=0)  # refused even where BPG does not fire
     with pytest.raises(TypeError, match="avoid: apply replays a record"):
         d.apply(day(), d.sample_params(1), avoid=box_mask())
+
+
+@st.composite
+def placements(draw):
+    """A small batch: random object boxes, light draws, slots and scales."""
+    b, n = draw(st.integers(1, 3)), draw(st.integers(1, 4))
+    h, w = draw(st.integers(4, 24)), draw(st.integers(4, 24))
+    objects = torch.zeros(b, h, w, dtype=torch.bool)
+    for i in range(b):
+        for _ in range(draw(st.integers(0, 3))):
+            y0, x0 = draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1))
+            objects[i, y0 : draw(st.integers(y0 + 1, h)), x0 : draw(st.integers(x0 + 1, w))] = True
+    seed = draw(st.integers(0, 2**31 - 1))
+    xy = torch.rand(b, n, 2, generator=torch.Generator().manual_seed(seed))
+    mask = torch.tensor([[draw(st.booleans()) for _ in range(n)] for _ in range(b)])
+    scale = torch.tensor([draw(st.floats(0.05, 2.0)) for _ in range(b)], dtype=torch.float32)
+    return xy, mask, scale, objects
+
+
+@settings(max_examples=60, derandomize=True, database=None, deadline=None)
+@given(placements())
+def test_spare_objects_properties(case):
+    """Kept lights sit in allowed pixels, their cores clear of every object pixel; lights already
+    allowed keep their draw; only trailing lit slots are dropped, to the room the rule gives; the
+    rule is idempotent and a batch equals its samples."""
+    xy, mask, scale, objects = case
+    h, w = objects.shape[-2:]
+    moved, kept = placement.spare_objects(xy, mask, scale, objects)
+    radius = placement.core_radius(scale, (h, w))
+    for b in range(len(xy)):
+        allowed = torch.from_numpy(placement.allowed_pixels(objects[b].numpy(), float(radius[b])))
+        room = int(allowed.sum() / max(math.pi * float(radius[b]) ** 2, 1.0)) if not allowed.all() else mask.shape[1]
+        lit = torch.nonzero(mask[b]).flatten()
+        assert torch.equal(torch.nonzero(kept[b]).flatten(), lit[: min(len(lit), room)])
+        pixel = (moved[b][kept[b]] * torch.tensor([w, h])).floor().long()
+        assert allowed[pixel[:, 1], pixel[:, 0]].all()
+        if objects[b].any() and kept[b].any():
+            points = moved[b][kept[b]] * torch.tensor([w, h])
+            assert (distance_to_objects(points, objects[b]) >= radius[b] - 1e-9).all()
+        drawn = (xy[b] * torch.tensor([w, h])).floor().long()
+        stays = kept[b] & allowed[drawn[:, 1], drawn[:, 0]]
+        assert torch.equal(moved[b][stays], xy[b][stays])
+        one = placement.spare_objects(xy[b : b + 1], mask[b : b + 1], scale[b : b + 1], objects[b : b + 1])
+        assert torch.equal(one[0], moved[b : b + 1]) and torch.equal(one[1], kept[b : b + 1])
+    again = placement.spare_objects(moved, kept, scale, objects)
+    assert torch.equal(again[0], moved) and torch.equal(again[1], kept)
