@@ -28,7 +28,7 @@ from _timing import demo_inputs, interleaved, load_average, print_table, set_thr
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
 from daynight_aug.functional import cpu
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
 SIZES = [(256, 768), (375, 1242)]
 TARGET = 0.75  # issue 9: BrightnessPeak, paper defaults, no depth, >= 0.75x RandomSunFlare(), one thread

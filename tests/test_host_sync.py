@@ -15,7 +15,7 @@ import torch
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
 from daynight_aug._checks import check_image, require
-from daynight_aug.functional import cpu, geometry
+from daynight_aug.functional import cpu, geometry, ground
 from daynight_aug.pipeline import NIGHT_EXPOSURE
 from synthetic import blob_bank
 
@@ -73,7 +73,7 @@ def test_require_raises_on_the_cpu_and_asserts_on_another_device():
 def test_the_re_rendering_geometry_runs_without_reading_the_device(torch_path):
     depth, k = torch.empty(2, 1, 32, 64, device="meta"), torch.empty(2, 3, 3, device="meta")
     xy, z = torch.empty(2, 3, 2, device="meta"), torch.empty(2, 3, device="meta")
-    normal, height, found = geometry.ground_plane(depth, k)
+    normal, height, found = ground.ground_plane(depth, k)
     assert normal.shape == (2, 3) and height.shape == found.shape == (2,)
     assert geometry.light_positions(xy, z, k).shape == (2, 3, 3)
     assert geometry.light_depth_limit(xy, depth, 60.0).shape == (2, 3)

@@ -15,7 +15,7 @@ import torch
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check on import
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise  # noqa: E402
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth  # noqa: E402
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth  # noqa: E402
 from synthetic import blob_bank  # noqa: E402
 
 H, W = 48, 96

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, DayToNight
-from daynight_aug.functional import geometry, shading
+from daynight_aug.functional import geometry, ground, shading
 from daynight_aug.functional.flare import LUMA, composite_gamma, soft_add
 from daynight_aug.io import default_depth, default_photo, to_tensor
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
 from conftest import generator as gen
 from synthetic import blob_bank
@@ -291,11 +291,11 @@ def test_up_to_scale_depth_fits_the_ground_once(monkeypatch):
     """The scale fit's plane serves the height placement too (the fit is most of resolve's time)."""
     depth, k = scene_depth(2)
     calls = []
-    fit = geometry.ground_plane
-    monkeypatch.setattr(geometry, "ground_plane", lambda *a, **kw: calls.append(1) or fit(*a, **kw))
+    fit = ground.ground_plane
+    monkeypatch.setattr(ground, "ground_plane", lambda *a, **kw: calls.append(1) or fit(*a, **kw))
     bp = BrightnessPeak(blob_bank())
     image = torch.full((2, 3, *depth.shape[-2:]), 0.5)
     params = bp.resolve(bp.sample_params(2, gen(1)), image, depth=depth, intrinsics=k)
     assert len(calls) == 1 and not params.scale_fallback.any()
-    scale, fallback, _ = geometry.ground_scale(depth, k, 1.65)
+    scale, fallback, _ = ground.ground_scale(depth, k, 1.65)
     assert torch.equal(params.metric_scale, scale) and torch.equal(params.scale_fallback, fallback)

@@ -13,7 +13,7 @@ from daynight_aug.cli import main
 from daynight_aug.flares import ProceduralBank
 from daynight_aug.io import save_image
 from daynight_aug.render import PARAMS_FILE, PIPELINE_FILE, find_images, read_params, render_folder, rerender
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
 H, W = 48, 96
 SMALL_BANK = ["--bank-count", "2", "--bank-size", "32"]

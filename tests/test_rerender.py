@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, BrightnessPeakParams
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 from synthetic import blob_bank
 
 
@@ -120,7 +120,7 @@ def test_depth_and_intrinsics_are_validated():
         bp(image, depth=depth[..., :-1], intrinsics=k)
     with pytest.raises(ValueError, match="intrinsics: re-rendering from depth needs"):
         bp(image, depth=depth)
-    with pytest.raises(ValueError, match=r"intrinsics: expected shape \(2, 3, 3\)"):
+    with pytest.raises(ValueError, match=r"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\) for the batch of .*, got \(3, 3, 3\)"):
         bp(image, depth=depth, intrinsics=torch.eye(3).expand(3, 3, 3))
     with pytest.raises(ValueError, match="camera_height"):
         bp(image, depth=depth, intrinsics=k, camera_height=-1.0)
@@ -152,7 +152,7 @@ def test_flat_ground_takes_the_camera_matrix_in_every_accepted_shape():
     ]
     assert all(torch.equal(n, nights[0]) for n in nights[1:])
     assert (nights[0] - bp.apply(image, p)).abs().max() > 1e-3  # the ground was lit
-    with pytest.raises(ValueError, match=r"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\), got \(3, 3, 3\)"):
+    with pytest.raises(ValueError, match=r"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\) for the batch of .*, got \(3, 3, 3\)"):
         bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k[:1].expand(3, 3, 3))
     with pytest.raises(TypeError, match="intrinsics: expected a floating-point tensor"):
         bp(image, generator=gen(7), flat_ground=True, camera_height=1.65, intrinsics=k.long())

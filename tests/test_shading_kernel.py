@@ -14,7 +14,7 @@ from daynight_aug import BrightnessPeak
 from daynight_aug.functional import cpu, geometry
 from daynight_aug.functional.kernels import shading as shading_kernel
 from daynight_aug.io import default_depth, default_photo
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
 from conftest import generator as gen
 from synthetic import blob_bank

@@ -81,7 +81,7 @@ class KeyedNight(torch.utils.data.Dataset):
     and the reflections)."""
 
     def __init__(self, pipeline, size=4):
-        from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+        from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
         self.pipeline, self.size = pipeline, size
         self.intrinsics = default_intrinsics(32, 48)

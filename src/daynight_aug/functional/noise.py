@@ -26,9 +26,9 @@ import torch
 
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, Interval, check_finite, check_parameter, check_tensor, check_values
 from .._rng import Generators, counter_uniform, normal, stream_keys, uniform
-from ..constants import (
+from ..constants import (  # the read-noise kinds are this module's public names too
     EXACT_POISSON_BELOW, NORMAL_CENTRAL, NORMAL_TAIL, NORMAL_TAIL_FROM, PACKED_CHANNELS, READ_GAUSSIAN, READ_NONE,
-    READ_TUKEY, SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
+    READ_TUKEY, SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,  # noqa: F401
 )
 from . import cpu
 from .color import per_sample

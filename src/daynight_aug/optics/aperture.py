@@ -54,7 +54,8 @@ def _check_positive(value, name: str) -> float:
     return value
 
 
-def _check_rng(rng) -> np.random.Generator:
+def check_rng(rng) -> np.random.Generator:
+    """``rng`` if it is a ``numpy.random.Generator`` (the optics draw only from one), else ``TypeError``."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError(
             "rng: expected a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
@@ -126,7 +127,7 @@ def _prepare_defects(aperture, rng, count):
     count = int(count)
     if count < 0:
         raise ValueError(f"count: expected a non-negative int, got {count}")
-    return _check_aperture(aperture).copy(), _check_rng(rng), count
+    return _check_aperture(aperture).copy(), check_rng(rng), count
 
 
 def circular_aperture(n: int, radius: float, *, center=None) -> np.ndarray:
@@ -440,7 +441,7 @@ def haze_phase(
         ``(n, n)`` float64 phase in waves with zero mean; add it to :func:`defocus_phase`.
     """
     n = _check_n(n)
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     rms = float(rms_waves)
     if not np.isfinite(rms) or rms < 0:
         raise ValueError(f"rms_waves: expected a finite value >= 0, got {rms_waves}")
@@ -532,7 +533,7 @@ def random_pupil(
         ``(amplitude, phase_waves, params)``.
     """
     n = _check_n(n)
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     radius = 0.3 * n if radius is None else _check_positive(radius, "radius")
     blades = int(blade_choices[int(rng.integers(0, len(blade_choices)))])
     rotation = float(rng.uniform(0.0, 2.0 * np.pi))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import fft as _fft
 
-from .aperture import Pupil, _check_rng, random_pupil
+from .aperture import Pupil, check_rng, random_pupil
 from .psf import spectral_psf
 from .spectrum import LUMA_709, cct_spectral_weights, wavelength_grid
 
@@ -33,7 +33,7 @@ LIGHT_TYPES = (
 
 def sample_cct(rng: np.random.Generator) -> float:
     """Draw a street/vehicle light colour temperature in K from :data:`LIGHT_TYPES`."""
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     probs = np.array([p for p, _ in LIGHT_TYPES])
     k = int(rng.choice(len(LIGHT_TYPES), p=probs / probs.sum()))
     lo, hi = LIGHT_TYPES[k][1]
@@ -226,7 +226,7 @@ def render_light_source(
     About 0.7 s on one CPU core at ``size=512`` with the defaults (37 wavelengths on a 768
     grid); time grows as ``grid^2 log grid`` times the number of wavelengths.
     """
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     size = int(size)
     if size < 8:
         raise ValueError(f"size: expected an int >= 8, got {size}")

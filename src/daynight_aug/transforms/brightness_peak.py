@@ -10,17 +10,20 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
+from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_probability, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
 from ..functional import cpu, geometry, shading
+from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
+from ..scene import Scene
 from ..sampling import check_range, log_uniform
 from ..sampling import uniform as draw_uniform
 from .base import RandomTransform, batch_size_of
+from .placement import LightPlacement, resolve_lights
 
 _FRACTION = Interval(0.0, 1.0, open_low=True)  # (0, 1]: a darkening factor, a target mean luminance
 
@@ -435,7 +438,7 @@ class BrightnessPeak(RandomTransform):
 
     def _apply(
         self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
-        camera_height=1.65, flat_ground: bool = False, host=None,
+        camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground: bool = False, host=None,
     ) -> torch.Tensor:
         b, _, h, w = image.shape
         host = params if host is None else host
@@ -454,14 +457,14 @@ class BrightnessPeak(RandomTransform):
             image_size=(h, w),
             source=owner,  # every light of an image is its one light source
         )
-        scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
+        scene = Scene.from_inputs(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
             return self._composite(image, light_sum, params, host)
         if _needs_resolving(host):
-            params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
-        measured = depth is not None  # a flat-ground depth knows nothing of the sky
-        depth, intrinsics, _ = scene
-        metric = depth * params.metric_scale.reshape(-1, 1, 1, 1)
+            params = self.resolve_scene(params, scene)
+        measured = scene.measured  # a flat-ground depth knows nothing of the sky
+        intrinsics = scene.intrinsics
+        metric = scene.depth * params.metric_scale.reshape(-1, 1, 1, 1)
         if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
             reflected = self.reflections(image, params, lights, metric, intrinsics)
             darkened = self._darken_background(image, params, metric, measured)
@@ -553,109 +556,21 @@ class BrightnessPeak(RandomTransform):
         normals, float32 CPU tensors without autograd, kernels enabled."""
         return self.lighting == "physical" and self.normals == "exact" and cpu.accepts(image, metric_depth)
 
-    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
-        """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.
+    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground=False):
+        """Metric scale, fallback flag and light positions from the depth, recorded in ``params``
+        (:func:`~daynight_aug.transforms.placement.resolve_lights`).
 
         Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
         is resolved from its own depth only, so a batch gives its samples' records exactly.
         The resolved fields are on the depth's device, the others where they were.
         """
         batched = image if image.ndim == 4 else image[None]
-        scene = self._scene(batched, depth, intrinsics, camera_height, flat_ground)
-        if scene is None:
-            return params
-        flat = depth is None
-        depth, intrinsics, height = scene
-        given, params = params, params.to(depth.device)
-        b = depth.shape[0]
-        plane = None  # the ground (normal, metres, found) when the scale fit gives it
-        if height is None:
-            scale = torch.ones(b, dtype=depth.dtype, device=depth.device)
-            fallback = torch.zeros(b, dtype=torch.bool, device=depth.device)
-        else:  # geometry.ground_scale, keeping the plane for the height placement (one fit)
-            normal, estimate, found = geometry.ground_plane(depth, intrinsics)
-            scale64, _ = geometry.scale_from_ground(estimate, found, height)
-            scale, fallback = scale64.to(depth.dtype), ~found
-            plane = (normal, estimate * scale64, found)
-            if self.on_scale_failure == "raise" and bool(fallback.any()):
-                raise ValueError(
-                    f"depth: no ground plane found in sample(s) {torch.nonzero(fallback).flatten().tolist()} to make "
-                    "the up-to-scale depth metric from camera_height; pass camera_height=None if the depth is "
-                    "in metres, or on_scale_failure='skip'"
-                )
-        metric = depth if height is None else depth * scale.reshape(-1, 1, 1, 1)  # metric depth: as it is
-        h, w = depth.shape[-2:]
-        # light centres are in continuous pixel coordinates (pixel i spans [i, i + 1)); the
-        # geometry puts pixel centres at integers
-        pixel_xy = params.light_xy.to(depth) * torch.tensor([w, h], dtype=depth.dtype, device=depth.device) - 0.5
-        limit = geometry.light_depth_limit(pixel_xy, metric, self.max_light_depth)
-        z_max = limit - torch.minimum(torch.full_like(limit, self.min_light_distance), limit / 2)
-        u = params.light_depth_fraction.to(depth)
-        if self.placement == "paper":
-            lo, hi = self.depth_fraction_range
-            z = (lo + (hi - lo) * u) * z_max  # paper: z_i in (0, limit]
-        else:  # at the sampled height; where that is impossible, uniform in [z_min, z_max]
-            z_min = torch.minimum(torch.full_like(z_max, self.min_light_depth), z_max)
-            if plane is None:
-                plane = self._ground(metric, intrinsics, camera_height if flat else None)
-            at_height = self._height_depth(pixel_xy, u, intrinsics, *plane)
-            z = torch.where(torch.isfinite(at_height), at_height, z_min + u * (z_max - z_min))
-            z = torch.maximum(z, z_min)
-        z = torch.where(params.light_mask, torch.minimum(z, z_max), z_max)  # padded slots: any valid depth
-        position = geometry.light_positions(pixel_xy, z, intrinsics)
-        # the sampled fields stay where they were (the CPU): their reads need no device sync
-        return dataclasses.replace(given, metric_scale=scale, scale_fallback=fallback, light_position=position)
+        scene = Scene.from_inputs(batched, depth, intrinsics, camera_height, flat_ground)
+        return params if scene is None else self.resolve_scene(params, scene)
 
-    def _ground(self, metric_depth, intrinsics, flat_height=None):
-        """Ground plane ``(normal (B, 3), camera height (B,) m, found (B,))`` of metric depth:
-        fitted to it, or the level plane ``flat_height`` metres below the camera."""
-        b = metric_depth.shape[0]
-        if flat_height is not None:
-            normal = torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64, device=metric_depth.device).expand(b, 3)
-            height = torch.as_tensor(flat_height, dtype=torch.float64, device=metric_depth.device).reshape(-1).expand(b)
-            return normal, height, torch.ones(b, dtype=torch.bool, device=metric_depth.device)
-        return geometry.ground_plane(metric_depth, intrinsics)
-
-    def _height_depth(self, pixel_xy, u, intrinsics, normal, camera_height, found) -> torch.Tensor:
-        """Depth (B, N) putting each light at its sampled height above the ground: street lamps
-        on rays above the horizon, headlights below it; NaN where there is no ground or the
-        height cannot be reached on that ray (the caller falls back to the paper's rule).
-
-        On the ray ``P = z d`` (``d = K^-1 [p, 1]``), the height above the plane is
-        ``H_c + z (n . d)``, so height ``h`` is at ``z = (h - H_c) / (n . d)``.
-        """
-        ray = geometry.light_positions(pixel_xy, torch.ones_like(u), intrinsics).to(torch.float64)
-        rise = (ray * normal[:, None, :]).sum(-1)  # n . d: > 0 above the horizon
-        lamp = self.street_lamp_height[0] + (self.street_lamp_height[1] - self.street_lamp_height[0]) * u.double()
-        head = self.headlight_height[0] + (self.headlight_height[1] - self.headlight_height[0]) * u.double()
-        target = torch.where(rise > 0, lamp, head)
-        z = (target - camera_height[:, None]) / rise
-        ok = found[:, None] & (rise.abs() > 1e-6) & torch.isfinite(z) & (z > 0)
-        return torch.where(ok, z, torch.full_like(z, math.nan)).to(u.dtype)
-
-    def _scene(self, image, depth, intrinsics, camera_height, flat_ground):
-        """Validated ``(depth, intrinsics, camera_height or None)``, or None without depth."""
-        b, _, h, w = image.shape
-        flat_ground = check_bool(flat_ground, "flat_ground")
-        if depth is None and not flat_ground:
-            return None
-        if camera_height is not None:  # metres; None: the depth is metric
-            _check_camera_height(camera_height, b)
-        if depth is None:
-            if camera_height is None:
-                raise ValueError("camera_height: flat_ground=True needs the camera height in metres, got None")
-            intrinsics = default_intrinsics(h, w, b, image.device) if intrinsics is None else intrinsics
-            intrinsics = _camera_matrix(intrinsics, image)
-            return flat_ground_depth(intrinsics, camera_height, b, (h, w)).to(image), intrinsics, None
-        check_tensor(depth, "depth")
-        given = tuple(depth.shape)
-        if depth.ndim == 3:
-            depth = depth.unsqueeze(1)  # (B, H, W)
-        if depth.shape != (b, 1, h, w):
-            raise ValueError(f"depth: expected shape {(b, 1, h, w)} or {(b, h, w)} to match the image {tuple(image.shape)}, got {given}")
-        if intrinsics is None:
-            raise ValueError("intrinsics: re-rendering from depth needs the (B, 3, 3) camera matrix in pixels, got None")
-        return depth.to(image), _camera_matrix(intrinsics, image), camera_height
+    def resolve_scene(self, params, scene: Scene):
+        """:meth:`resolve` from a checked :class:`~daynight_aug.scene.Scene`."""
+        return resolve_lights(params, scene, LightPlacement.of(self))
 
     def prepare(self, device="cpu") -> BrightnessPeak:
         """Build every bank item's working copy on ``device`` now; returns ``self``.
@@ -738,45 +653,3 @@ def light_colour(lights: torch.Tensor) -> torch.Tensor:
     return mean / mean.amax(dim=1, keepdim=True).clamp(min=1e-12)
 
 
-def default_intrinsics(height: int, width: int, batch: int = 1, device="cpu") -> torch.Tensor:
-    """KITTI-like pinhole matrix for an image of this size, centred: KITTI's 1242x375 camera
-    (f = 721.5377 px) resized to ``width x height``, so ``fx = width 721.5 / 1242`` and
-    ``fy = height 721.5 / 375`` (768x256: 446 px and 492.6 px)."""
-    fx, fy = width * 721.5377 / 1242.0, height * 721.5377 / 375.0
-    k = torch.tensor([[fx, 0.0, (width - 1) / 2], [0.0, fy, (height - 1) / 2], [0.0, 0.0, 1.0]], device=device)
-    return k.expand(batch, 3, 3)
-
-
-def flat_ground_depth(intrinsics: torch.Tensor, camera_height, batch: int, size) -> torch.Tensor:
-    """Depth (B, 1, H, W) of a level ground plane ``camera_height`` metres below the camera.
-
-    Row ``v`` below the principal point sees the ground at ``Z = f_y h / (v - c_y)``; rows at or
-    above the horizon see no ground (depth +inf: no reflection).
-    """
-    h, w = size
-    k = intrinsics.expand(batch, 3, 3) if intrinsics.ndim == 2 else intrinsics
-    v = torch.arange(h, dtype=k.dtype, device=k.device)[None, :] - k[:, 1, 2:3]
-    height = torch.as_tensor(camera_height, dtype=k.dtype, device=k.device).reshape(-1, 1)
-    z = torch.where(v > 0, k[:, 1, 1:2] * height / v.clamp(min=1e-6), torch.full((), math.inf, dtype=k.dtype))
-    return z[:, None, :, None].expand(batch, 1, h, w).contiguous()
-
-
-def _camera_matrix(intrinsics, image: torch.Tensor) -> torch.Tensor:
-    """The ``(B, 3, 3)`` camera matrix (pixels) in the image's dtype and device, from a
-    ``(B, 3, 3)``, ``(1, 3, 3)`` or ``(3, 3)`` tensor."""
-    b = image.shape[0]
-    check_tensor(intrinsics, "intrinsics")
-    given = tuple(intrinsics.shape)
-    if given in ((3, 3), (1, 3, 3)):
-        intrinsics = intrinsics.expand(b, 3, 3)
-    if intrinsics.shape != (b, 3, 3):
-        raise ValueError(f"intrinsics: expected shape {(b, 3, 3)}, (1, 3, 3) or (3, 3), got {given}")
-    return intrinsics.to(image)
-
-
-def _check_camera_height(camera_height, batch: int) -> None:
-    """A positive height in metres: one number, or one per sample (``(B,)``)."""
-    check_parameter(camera_height, "camera_height", POSITIVE)
-    shape = tuple(torch.as_tensor(camera_height).shape)  # a tensor as it is, on its device
-    if shape not in ((), (1,), (batch,)):
-        raise ValueError(f"camera_height: expected a number or {batch} per-sample heights in metres, got shape {shape}")

@@ -1,14 +1,14 @@
 """The ground fit's subsampled exact normals, masked medians and plane refinement (numba).
 
-:func:`stencil_normals` is ``geometry._sampled_normals`` for float32 depth: at every ``step``-th
+:func:`stencil_normals` is ``ground._sampled_normals`` for float32 depth: at every ``step``-th
 row and column (from ``(step - 1) // 2``) the exact normal of the full-resolution map, from the
 pixel and its four immediate neighbours (central differences, one-sided next to invalid pixels
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
-:func:`masked_median_` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
+:func:`masked_median_` is ``ground._masked_median`` (``torch.nanmedian``'s lower median) by
 selection over the masked values of each row: the same element, 2-3x faster.
-:func:`fit_ground` is the rest of ``geometry.ground_plane``'s fit in one call: the sampled
+:func:`fit_ground` is the rest of ``ground.ground_plane``'s fit in one call: the sampled
 points, the candidates, the robust start by those medians, and :func:`refine_plane_`
-(``geometry._refine_plane``: inliers, least-squares plane, three times, then the median height)
+(``ground._refine_plane``: inliers, least-squares plane, three times, then the median height)
 in one pass per refinement; float64, agreeing with the torch path to rounding (its sums, norms
 and the 3x3 solve round differently).
 """
@@ -209,14 +209,14 @@ def refine_plane_(points, normals, usable, start_n, start_h, cos_max, tolerances
 def fit_ground_(
     depth, k, step, allowed, normals, has_normal, cos_max, tolerances, final, out_n, out_estimate, out_count, out_candidates,
 ):
-    """``geometry.ground_plane``'s fit from its sampled normals on: per sample, the points and
+    """``ground.ground_plane``'s fit from its sampled normals on: per sample, the points and
     masks of the sampled pixels, the candidates, the robust start (component-wise median normal,
     median height) and :func:`refine_plane_`.
 
     ``depth`` (B, H, W) float32 or float64; ``k`` (B, 5) float64 ``(fx, skew, cx, fy, cy)``; ``allowed``
     and ``has_normal`` (B, R, C) bool, ``normals`` (B, 3, R, C) at the pixels ``(o + i step,
     o + j step)``, ``o = (step - 1) // 2``. Points ``d K^-1 [u, v, 1]`` in float64 with
-    ``geometry._grid_points``' arithmetic. Writes ``out_n`` (B, 3), ``out_estimate`` (B,),
+    ``ground._grid_points``' arithmetic. Writes ``out_n`` (B, 3), ``out_estimate`` (B,),
     ``out_count`` and ``out_candidates`` (B,) int64."""
     batch, rows, cols = allowed.shape
     m = rows * cols
