@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from daynight_aug import flares
+from daynight_aug import io as io_module
 from daynight_aug.flares import (
     Flare7KBank,
     LightSourceBank,
@@ -344,7 +345,7 @@ def read_only(monkeypatch):
         if not path.is_dir():
             refuse()
 
-    monkeypatch.setattr(procedural_module, "_create", refuse)
+    monkeypatch.setattr(io_module, "_create", refuse)  # the one atomic writer's file creation
     monkeypatch.setattr(procedural_module.Path, "mkdir", mkdir)
 
 

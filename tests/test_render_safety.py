@@ -129,12 +129,12 @@ def test_the_output_may_not_be_an_input_folder_nor_inside_one(tmp_path, capsys, 
     assert snapshot(tmp_path) == before
 
 
-@pytest.mark.skipif(render.fcntl is None, reason="no advisory file locks on this platform")
+@pytest.mark.skipif(render.record.fcntl is None, reason="no advisory file locks on this platform")
 def test_a_second_render_into_the_same_folder_stops_before_writing(tmp_path):
     src, out = tree(tmp_path / "in"), tmp_path / "out"
     out.mkdir()
     with open(out / PARAMS_FILE, "a") as held:  # as a render running in another process holds it
-        render.fcntl.flock(held.fileno(), render.fcntl.LOCK_EX)
+        render.record.fcntl.flock(held.fileno(), render.record.fcntl.LOCK_EX)
         with pytest.raises(ValueError, match="another daynight-aug render is writing into"):
             render_folder(src, out, noise_only(), progress=False)
     assert snapshot(out) == {PARAMS_FILE: ("file", hashlib.sha256(b"").hexdigest())}

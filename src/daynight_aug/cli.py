@@ -74,23 +74,30 @@ def _render(args) -> int:
     from .flares import Flare7KBank, ProceduralBank
     from .pipeline import LIGHT_PRESETS, DayToNight
     from .render import DEFAULT_CAMERA_HEIGHT, load_intrinsics, render_folder
+    from . import BrightnessPeak
 
-    if args.depth_dir is None and (args.intrinsics or args.camera_height is not None or args.metric_depth):
-        raise ValueError("--intrinsics, --camera-height and --metric-depth only apply with --depth-dir")
-    if args.depth_dir is not None and args.intrinsics is None:
-        raise ValueError("--depth-dir needs --intrinsics FILE (the camera matrix of the images)")
-    intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
+    uses_depth = args.depth_dir is not None or args.depth_model is not None
+    if not uses_depth and (args.intrinsics or args.camera_height is not None or args.metric_depth):
+        raise ValueError("--intrinsics, --camera-height and --metric-depth only apply with --depth-dir or --depth-model")
+    if uses_depth and args.intrinsics is None:
+        which = "--depth-dir" if args.depth_dir is not None else "--depth-model"
+        raise ValueError(f"{which} needs --intrinsics FILE (the camera matrix of the images)")
+    intrinsics = load_intrinsics(args.intrinsics, "--intrinsics") if args.intrinsics else None
     height = None if args.metric_depth else (DEFAULT_CAMERA_HEIGHT if args.camera_height is None else args.camera_height)
     bank = None
-    if args.preset in LIGHT_PRESETS:  # the noise-only presets never place light sources
+    if args.preset is None or args.preset in LIGHT_PRESETS:  # the noise-only presets never place light sources
         bank = Flare7KBank(args.flare7k) if args.flare7k else ProceduralBank(count=args.bank_count, size=args.bank_size, progress=not args.no_progress)
     elif args.flare7k:
         bank = Flare7KBank(args.flare7k)
-    pipeline = DayToNight.preset(args.preset, seed=args.seed, bank=bank)
+    if args.preset is None:  # DayToNight()'s defaults, with this command's light-source bank
+        pipeline = DayToNight(BrightnessPeak(bank), seed=args.seed)
+    else:
+        pipeline = DayToNight.preset(args.preset, seed=args.seed, bank=bank)
     workers = args.workers if args.workers is not None else (0 if args.engine == "ray" else 1)  # 0: every CPU
     summary = render_folder(
         args.input_dir, args.output_dir, pipeline, depth_dir=args.depth_dir, intrinsics=intrinsics,
         camera_height=height, workers=workers, progress=not args.no_progress, engine=args.engine, address=args.address,
+        depth_model=_depth_model(args.depth_model),
     )
     print(f"daynight-aug render: {summary} -> {args.output_dir}")
     if summary.failed:
@@ -98,6 +105,19 @@ def _render(args) -> int:
     if summary.total == 0:
         print(f"daynight-aug render: no images (png, jpg, jpeg, bmp, tif, tiff) under {args.input_dir}", file=sys.stderr)
     return summary.exit_code
+
+
+def _depth_model(name: str | None) -> str | None:
+    """``--depth-model`` checked (importable, callable), its module looked up from the current
+    folder first, as ``python -m`` does; ``ValueError`` naming the option."""
+    from .render.depth import load_depth_model
+
+    if name is None:
+        return None
+    if "" not in sys.path and str(Path.cwd()) not in sys.path:
+        sys.path.insert(0, str(Path.cwd()))
+    load_depth_model(name, "--depth-model")
+    return name
 
 
 def _calibrate(args) -> int:
@@ -152,8 +172,12 @@ after all recorded ones where a recorded image holds that position.
 A folder without pipeline.json that holds files the run would write is refused.
 Nothing is written outside OUTPUT_DIR: symbolic links inside it are never followed or replaced
 (such an image fails), and one render at a time may write into it.
-Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm);
-an image without one is rendered without reflections, with a warning.
+Depth: DEPTH_DIR/<relative path stem>.npy (float, metres or up to scale) or .png (16-bit, mm),
+else --depth-model's estimate; an image with neither is rendered without reflections, with a
+warning. The summary counts the images with depth that got no reflections, and why (light stage
+did not fire, no ground plane for the metric scale, no light placed). An image whose size differs
+from the first image's is refused unless --intrinsics gives its size ("width", "height": K is
+then scaled) or its own matrix.
 Exit status: 0 (bad images are reported and skipped), 2 if nothing could be rendered or on a
 usage error."""
 
@@ -181,7 +205,18 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("input_dir", type=Path, metavar="INPUT_DIR", help="folder of day images (recursive; never modified)")
     render.add_argument("output_dir", type=Path, metavar="OUTPUT_DIR", help="where the night images go (not inside INPUT_DIR)")
     render.add_argument("--depth-dir", type=Path, metavar="D", help="depth maps at the same relative path stem (.npy metres/up to scale, or 16-bit .png in mm)")
-    render.add_argument("--intrinsics", type=Path, metavar="FILE", help='JSON {"fx", "fy", "cx", "cy"} or a 3x3 list, pixels, for every image (required with --depth-dir)')
+    render.add_argument(
+        "--intrinsics", type=Path, metavar="FILE",
+        help='JSON {"fx", "fy", "cx", "cy"} or a 3x3 list, pixels, for images of the first image\'s size; with "width" and '
+        '"height" (e.g. {"matrix": [[...]], "width": W, "height": H}) scaled to each image\'s size; or {"images": '
+        '{"rel/path.png": K, ...}} per image (required with --depth-dir or --depth-model)',
+    )
+    render.add_argument(
+        "--depth-model", metavar="MODULE:FUNCTION",
+        help="a callable (3, H, W) float sRGB tensor -> (1, H, W) or (H, W) depth (metres or up to scale), e.g. your "
+        "monocular network, run for each image without a depth map (every image without --depth-dir); the module is "
+        "imported from the current folder or the Python path",
+    )
     scale = render.add_mutually_exclusive_group()
     scale.add_argument("--camera-height", type=_metres, metavar="M", help="camera height in metres making up-to-scale depth metric (default: 1.65)")
     scale.add_argument("--metric-depth", action="store_true", help="the depth maps are already in metres")
@@ -189,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--workers", type=int, help="processes (--engine ray: Ray actors); 0: one per CPU (of the cluster) (default: 1 local, 0 ray)")
     render.add_argument("--engine", choices=("local", "ray"), default="local", help="local: this machine's processes; ray: Ray Data actors, same outputs (extra [ray]) (default: %(default)s)")
     render.add_argument("--address", metavar="ADDR", help="with --engine ray: the Ray cluster to join, e.g. auto (the one `ray start` runs here); default: a new local instance")
-    render.add_argument("--preset", choices=PRESETS, default="paper", help="DayToNight preset (default: %(default)s)")
+    render.add_argument("--preset", choices=PRESETS, help="DayToNight preset (default: DayToNight()'s defaults, as the physical preset)")
     render.add_argument("--flare7k", metavar="ROOT", help="use Flare7K/Flare7K++ light sources from this dataset root")
     render.add_argument("--bank-count", type=int, default=32, help="procedural light sources to render and cache (default: %(default)s)")
     render.add_argument("--bank-size", type=int, default=512, help="procedural light-source side in px (default: %(default)s)")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import cv2
@@ -169,27 +169,32 @@ def save_image(path, pixels: np.ndarray) -> Path:
     return path
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a new hidden temporary file next to ``path`` (created exclusively, so
-    never through a link), flush it to disk, then rename it onto ``path``: readers see the old
-    file or the whole new one. A process killed meanwhile leaves only the ``.<name>.*.tmp`` file."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def write_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: readers see the old file or the whole new one.
+
+    The bytes go to a new hidden file next to ``path``, ``.<name>.<pid>.<random>.tmp``, created
+    exclusively (so never through a link) with the usual mode (``0o666`` less the umask, as any
+    new file: a file shared between users stays readable to them), flushed to disk, then renamed
+    onto ``path``. A process killed meanwhile leaves only that temporary file. The one writer of
+    the package: rendered images, ``pipeline.json`` and the light-source cache.
+    """
+    path = Path(path)
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp"
+    f = _create(tmp)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _create(path: Path):
+    """A new file opened for binary writing (``FileExistsError`` if ``path`` exists)."""
+    return open(path, "xb")
 
 
 def default_photo() -> torch.Tensor:

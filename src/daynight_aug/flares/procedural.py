@@ -34,14 +34,15 @@ import hashlib
 import inspect
 import json
 import os
-import secrets
 import time
 import warnings
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from ..io import write_atomic
 from ..optics import random_pupil, render_light_source
 from .base import LightSourceBank
 
@@ -126,27 +127,11 @@ def _check_int(value, name: str, low: int) -> int:
     return int(value)
 
 
-def _create(path: Path):
-    """A new file opened for binary writing (``FileExistsError`` if ``path`` exists)."""
-    return open(path, "xb")
-
-
-def _write_atomic(path: Path, write) -> None:
-    """Call ``write(file)`` on a temporary file next to ``path``, then move it onto ``path``.
-
-    The file is created by ``open`` (mode ``0o666`` less the umask, as any new file), not by
-    ``mkstemp``, whose ``0o600`` would leave a cache shared between users unreadable to them.
-    """
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp"
-    try:
-        with _create(tmp) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _npz(**arrays) -> bytes:
+    """``arrays`` as the bytes of a deflate-compressed numpy ``.npz`` file."""
+    buffer = BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
 
 
 class ProceduralBank(LightSourceBank):
@@ -279,7 +264,7 @@ class ProceduralBank(LightSourceBank):
         except (OSError, ValueError):
             pass
         text = json.dumps(meta, indent=2, sort_keys=True) + "\n"
-        _write_atomic(meta_path, lambda f: f.write(text.encode()))
+        write_atomic(meta_path, text.encode())
 
     def _item_id(self, index: int) -> str:
         """What file ``index`` must record as its ``item``: the bank key data and the index."""
@@ -326,7 +311,7 @@ class ProceduralBank(LightSourceBank):
         if self._writable:
             item = np.array(self._item_id(index))
             try:
-                _write_atomic(self.path(index), lambda f: np.savez_compressed(f, image=image, item=item))
+                write_atomic(self.path(index), _npz(image=image, item=item))
             except OSError as error:
                 self._memory_only(error)
         tensor = torch.from_numpy(image)

@@ -12,8 +12,9 @@ engine does; this module is what it runs.
 
 :class:`RenderImages` is a Ray Data ``map_batches`` callable class: each Ray actor holds one
 :class:`~daynight_aug.DayToNight`, rebuilt once from ``pipeline.to_dict()`` (as stored in the run's
-``pipeline.json``), and renders every image of its batches through the same per-image function as
-the local engine (read, render with one torch thread, save atomically inside ``OUTPUT_DIR``). An
+``pipeline.json``), and renders every image of its batches through the same per-image worker as
+the local engine (:class:`daynight_aug.render.ImageRenderer`: read, render with one torch thread,
+save atomically inside ``OUTPUT_DIR``). An
 image's key is ``(0, index)``, ``index`` being the position of its relative path (its stable id)
 in the sorted listing of ``INPUT_DIR`` (:func:`daynight_aug.render.find_images`): outputs are
 byte-identical to ``engine="local"`` whatever the number of actors or nodes.
@@ -35,7 +36,7 @@ import warnings
 import numpy as np
 
 from . import missing, older_than
-from ..render import _build, _render_one
+from ..render.worker import ImageRenderer
 
 MIN_VERSION = (2, 31)  # the lowest Ray tested here (NumPy 2); map_batches(concurrency=) needs 2.9
 
@@ -92,15 +93,10 @@ class RenderImages:
     """
 
     def __init__(self, header: dict, input_dir: str, output_dir: str, depth_dir: str | None = None):
-        self.pipeline = _build(header["pipeline"])
-        self.header, self.input_dir, self.output_dir, self.depth_dir = header, input_dir, output_dir, depth_dir
+        self.render = ImageRenderer(header, input_dir, output_dir, depth_dir)
 
     def __call__(self, batch: dict) -> dict:
-        folders = (self.input_dir, self.output_dir, self.depth_dir)
-        lines = [
-            json.dumps(_render_one(self.pipeline, self.header, *folders, int(index), str(rel)))
-            for index, rel in zip(batch["index"], batch["path"])
-        ]
+        lines = [json.dumps(self.render(int(index), str(rel))) for index, rel in zip(batch["index"], batch["path"])]
         return {"line": np.array(lines, dtype=object)}
 
 
