@@ -1,6 +1,7 @@
 """The console script and image I/O."""
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -131,3 +132,23 @@ def test_io_round_trip_and_default_photo(tmp_path):
     assert photo.shape == (3, 500, 741) and 0 <= photo.min() and photo.max() <= 1
     with pytest.raises(ValueError, match=r"expected an \(H, W, 3\) array"):
         to_tensor(rgb[..., 0])
+
+
+def test_the_atomic_writer_keeps_the_old_file_when_interrupted_and_follows_the_umask(tmp_path, monkeypatch):
+    from daynight_aug import io as io_module
+
+    target = tmp_path / "pipeline.json"
+    old = os.umask(0o027)
+    try:
+        io_module.write_atomic(target, b"old")
+    finally:
+        os.umask(old)
+    assert target.read_bytes() == b"old" and (target.stat().st_mode & 0o777) == 0o640
+
+    def interrupted(fd):
+        raise KeyboardInterrupt  # killed between writing the bytes and the rename
+
+    monkeypatch.setattr(io_module.os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        io_module.write_atomic(target, b"new")
+    assert target.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["pipeline.json"]

@@ -83,6 +83,7 @@ def _render(args) -> int:
         which = "--depth-dir" if args.depth_dir is not None else "--depth-model"
         raise ValueError(f"{which} needs --intrinsics FILE (the camera matrix of the images)")
     intrinsics = load_intrinsics(args.intrinsics, "--intrinsics") if args.intrinsics else None
+    depth_model = _depth_model(args.depth_model)  # before the bank is built: fail early
     height = None if args.metric_depth else (DEFAULT_CAMERA_HEIGHT if args.camera_height is None else args.camera_height)
     bank = None
     if args.preset is None or args.preset in LIGHT_PRESETS:  # the noise-only presets never place light sources
@@ -97,7 +98,7 @@ def _render(args) -> int:
     summary = render_folder(
         args.input_dir, args.output_dir, pipeline, depth_dir=args.depth_dir, intrinsics=intrinsics,
         camera_height=height, workers=workers, progress=not args.no_progress, engine=args.engine, address=args.address,
-        depth_model=_depth_model(args.depth_model),
+        depth_model=depth_model,
     )
     print(f"daynight-aug render: {summary} -> {args.output_dir}")
     if summary.failed:

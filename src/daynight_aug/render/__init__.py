@@ -2,7 +2,7 @@
 
 Layout
 ------
-``render_folder(INPUT_DIR, OUTPUT_DIR, pipeline)`` (default pipeline: ``DayToNight()``) finds every image under ``INPUT_DIR``
+``render_folder(INPUT_DIR, OUTPUT_DIR, pipeline)`` finds every image under ``INPUT_DIR``
 (recursively; suffixes ``.png .jpg .jpeg .bmp .tif .tiff`` in any case), sorts their relative
 POSIX paths (plain string order) and renders image ``index`` of that list with the sample key
 ``(0, index)``: its night depends on the pipeline seed and its position only, never on the number

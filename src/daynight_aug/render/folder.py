@@ -24,7 +24,7 @@ __all__ = ["render_folder"]
 def render_folder(
     input_dir,
     output_dir,
-    pipeline=None,
+    pipeline,
     depth_dir=None,
     intrinsics=None,
     camera_height=DEFAULT_CAMERA_HEIGHT,
@@ -39,9 +39,9 @@ def render_folder(
 
     Parameters
     ----------
-    pipeline : DayToNight, optional
+    pipeline : DayToNight
         Its bank must be describable (ProceduralBank, Flare7KBank): the run is recorded as
-        ``pipeline.to_dict()`` and every worker rebuilds it from that. Default: ``DayToNight()``.
+        ``pipeline.to_dict()`` and every worker rebuilds it from that.
     depth_dir : path, optional
         Depth maps (:mod:`daynight_aug.render.depth`); needs ``intrinsics``.
     intrinsics : matrix, dict or a path to its JSON file
@@ -104,10 +104,6 @@ def render_folder(
     if not rels:  # nothing to do: leave no output folder behind
         return RenderSummary()
     check_no_clobbering(output_dir, rels, (PIPELINE_FILE, PARAMS_FILE))
-    if pipeline is None:
-        from ..pipeline import DayToNight
-
-        pipeline = DayToNight()
     header = _header(pipeline, input_dir, depth_dir, intrinsics, camera_height, depth_model)
     if uses_depth and needs_first_size(intrinsics):
         header["intrinsics_size"] = _first_size(input_dir, rels)
