@@ -22,7 +22,8 @@ byte-identical to ``engine="local"`` whatever the number of actors or nodes.
 The actors write the images; the driver (the process that called ``render_folder``) writes
 ``pipeline.json`` and appends each ``params.jsonl`` line once the actor has saved its image, so
 every node must see ``INPUT_DIR``, ``OUTPUT_DIR`` (and the depth folder) at the same paths: a
-shared file system. ``daynight-aug`` must be installed on every node.
+shared file system. ``daynight-aug`` must be installed on every node, and a run's depth model
+(``depth_model="module:function"``) importable there: each actor loads it by that name.
 
 Ray is not a dependency of ``daynight-aug``: importing this module raises an ``ImportError`` naming
 the ``[ray]`` extra when Ray Data is missing or older than 2.31.
