@@ -16,7 +16,7 @@ from daynight_aug.cli import main
 from daynight_aug.render import PARAMS_FILE, render_folder
 from test_render import GOOD, SMALL_BANK, _private_cache, cache_dir, hashes, make_tree, pipeline  # noqa: F401 (fixtures)
 
-ARGS = ["--seed", "3", "--no-progress", *SMALL_BANK]
+ARGS = ["--seed", "3", "--preset", "paper", "--no-progress", *SMALL_BANK]  # as test_render.pipeline()
 
 
 @pytest.fixture(scope="module")
