@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daynight_aug import BrightnessPeak, BrightnessPeakParams, DayToNight, ImagingNoise
-from daynight_aug.functional import placement
+from daynight_aug.functional import clearance
 from synthetic import blob_bank
 from test_rerender import scene
 
@@ -64,11 +64,11 @@ def test_light_centres_spare_a_30_percent_object_over_many_keys():
     assert lights == int(plain.bpg.light_mask.sum())  # ample room: the paper's count everywhere
     assert int(before.sum()) > 0.2 * lights  # the unspared draws do land on it (about 30 %)
     assert int(after.sum()) <= 0.02 * lights
-    radius = placement.core_radius(spared.bpg.scale, (H, W))
+    radius = clearance.core_radius(spared.bpg.scale, (H, W))
     for b in range(n):
         record = spared.bpg.select(torch.tensor([b]))
-        clearance = distance_to_objects(centres_px(record), mask[b, 0])
-        assert (clearance >= radius[b]).all(), (b, clearance, radius[b])
+        gap = distance_to_objects(centres_px(record), mask[b, 0])
+        assert (gap >= radius[b]).all(), (b, gap, radius[b])
 
 
 def _flat_pixel(record):
@@ -85,9 +85,9 @@ def test_lights_outside_the_objects_stay_and_moved_ones_spread_over_the_free_are
     objects = torch.zeros(n, H, W, dtype=torch.bool)
     objects[..., : int(0.3 * W)] = True
     scale = torch.full((n,), 0.5)
-    moved, lit = placement.spare_objects(xy, torch.ones(n, slots, dtype=torch.bool), scale, objects)
+    moved, lit = clearance.spare_objects(xy, torch.ones(n, slots, dtype=torch.bool), scale, objects)
     assert lit.all()
-    allowed = torch.from_numpy(placement.allowed_pixels(objects[0].numpy(), float(placement.core_radius(scale[:1], (H, W))[0])))
+    allowed = torch.from_numpy(clearance.allowed_pixels(objects[0].numpy(), float(clearance.core_radius(scale[:1], (H, W))[0])))
     first_x = int(torch.nonzero(allowed[0])[0])  # the allowed area: columns first_x .. W - 1
     was_allowed = allowed[(xy[..., 1] * H).long(), (xy[..., 0] * W).long()]
     assert torch.equal(moved[was_allowed], xy[was_allowed])
@@ -159,11 +159,11 @@ def test_too_little_free_area_means_fewer_lights_recorded():
     bp = BrightnessPeak(blob_bank(), scale_range=(1.0, 1.0), intensity_range=(4.0, 4.0))  # 4 lights, core r = 2 px
     params = bp.sample_params(1, torch.Generator().manual_seed(0))
     assert int(params.light_count) == 4
-    radius = float(placement.core_radius(params.scale, (H, W))[0])
+    radius = float(clearance.core_radius(params.scale, (H, W))[0])
     mask = torch.ones(1, 1, H, W, dtype=torch.bool)
     mask[..., :9, :9] = False  # a free corner: 9 x 9 px, allowed where >= r + sqrt(2) from the objects
     spared = bp.resolve(params, day(), avoid=mask)
-    room = placement.allowed_pixels(mask[0, 0].numpy(), radius).sum() / (math.pi * radius**2)
+    room = clearance.allowed_pixels(mask[0, 0].numpy(), radius).sum() / (math.pi * radius**2)
     assert 1 <= room < 4 and int(spared.light_count) == int(room)
     assert torch.equal(spared.light_intensity[~spared.light_mask], torch.zeros(4 - int(room)))
     out = bp.apply(day(), spared)
@@ -229,10 +229,10 @@ def test_spare_objects_properties(case):
     rule is idempotent and a batch equals its samples."""
     xy, mask, scale, objects = case
     h, w = objects.shape[-2:]
-    moved, kept = placement.spare_objects(xy, mask, scale, objects)
-    radius = placement.core_radius(scale, (h, w))
+    moved, kept = clearance.spare_objects(xy, mask, scale, objects)
+    radius = clearance.core_radius(scale, (h, w))
     for b in range(len(xy)):
-        allowed = torch.from_numpy(placement.allowed_pixels(objects[b].numpy(), float(radius[b])))
+        allowed = torch.from_numpy(clearance.allowed_pixels(objects[b].numpy(), float(radius[b])))
         room = int(allowed.sum() / max(math.pi * float(radius[b]) ** 2, 1.0)) if not allowed.all() else mask.shape[1]
         lit = torch.nonzero(mask[b]).flatten()
         assert torch.equal(torch.nonzero(kept[b]).flatten(), lit[: min(len(lit), room)])
@@ -244,7 +244,7 @@ def test_spare_objects_properties(case):
         drawn = (xy[b] * torch.tensor([w, h])).floor().long()
         stays = kept[b] & allowed[drawn[:, 1], drawn[:, 0]]
         assert torch.equal(moved[b][stays], xy[b][stays])
-        one = placement.spare_objects(xy[b : b + 1], mask[b : b + 1], scale[b : b + 1], objects[b : b + 1])
+        one = clearance.spare_objects(xy[b : b + 1], mask[b : b + 1], scale[b : b + 1], objects[b : b + 1])
         assert torch.equal(one[0], moved[b : b + 1]) and torch.equal(one[1], kept[b : b + 1])
-    again = placement.spare_objects(moved, kept, scale, objects)
+    again = clearance.spare_objects(moved, kept, scale, objects)
     assert torch.equal(again[0], moved) and torch.equal(again[1], kept)

@@ -48,7 +48,7 @@ not followed: pass the matrix of the image as it reaches this transform).
 Labelled objects
 ----------------
 With ``avoid_labels=True`` the lights spare the labelled objects of the data dict
-(:func:`daynight_aug.functional.placement.spare_lights`): the ``bboxes`` (which
+(:func:`daynight_aug.functional.clearance.spare_lights`): the ``bboxes`` (which
 ``A.Compose(..., bbox_params=A.BboxParams(...))`` hands to every transform as normalised xyxy,
 whatever their format; boxes without ``bbox_params`` are refused, their format being unknown),
 and the non-zero pixels of ``mask`` and ``masks``. With ``images`` they apply to every image
@@ -92,7 +92,7 @@ import torch
 
 from .. import pipeline as _pipeline
 from .._checks import check_bool
-from ..functional import placement
+from ..functional import clearance
 
 # 2.0.8: the release this adapter is tested with (pyproject's lower bound)
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than(albumentations.__version__, (2, 0, 8)):
@@ -186,7 +186,7 @@ class DayToNight(ImageOnlyTransform):
         record = self.pipeline.sample_params(batch, generator)
         objects = self._label_objects(data, batch) if self.avoid_labels else None
         if objects is not None:
-            record = dataclasses.replace(record, bpg=placement.spare_lights(record.bpg, objects, objects.shape[-2:]))
+            record = dataclasses.replace(record, bpg=clearance.spare_lights(record.bpg, objects, objects.shape[-2:]))
         return {"daynight_params": record.to_dict()}
 
     def _label_objects(self, data: dict, batch: int) -> torch.Tensor | None:
@@ -202,7 +202,7 @@ class DayToNight(ImageOnlyTransform):
                     "declare it, A.Compose([...], bbox_params=A.BboxParams(format=...))"
                 )
             boxes = torch.from_numpy(np.asarray(bboxes, dtype=np.float64)[:, :4] * [w, h, w, h])  # normalised xyxy
-            objects |= placement.object_mask(boxes, 1, (h, w))[0].numpy()
+            objects |= clearance.object_mask(boxes, 1, (h, w))[0].numpy()
         for key in ("mask", "masks"):
             if data.get(key) is not None and len(data[key]):
                 objects |= _mask_objects(data[key], key, (h, w))

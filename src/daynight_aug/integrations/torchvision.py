@@ -47,7 +47,7 @@ nights differ from those of ``num_workers=0``: for nights independent of the wor
 ``pipeline.apply(image, record, ...)`` replays it.
 
 Labels: with ``avoid_labels=True`` the lights spare the sample's labelled objects
-(:func:`daynight_aug.functional.placement.spare_lights`): every ``tv_tensors.BoundingBoxes``
+(:func:`daynight_aug.functional.clearance.spare_lights`): every ``tv_tensors.BoundingBoxes``
 (any format; rotated boxes by their axis-aligned hull) and the non-zero pixels of every
 ``tv_tensors.Mask`` (not a :class:`Depth`). For a batch ``(B, 3, H, W)`` a mask is per image,
 ``(B, H, W)`` or ``(B, 1, H, W)``, and boxes are refused (they name no image). The record in
@@ -79,7 +79,7 @@ import torch
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 from .._rng import draw_seeds, generator_from_state, generator_state
-from ..functional import placement
+from ..functional import clearance
 
 __all__ = ["DayToNight", "Depth", "Intrinsics"]
 
@@ -320,7 +320,7 @@ class DayToNight(v2.Transform):
         record = self.pipeline.sample_params(batch, torch.Generator().manual_seed(seed))
         objects = _label_objects(flat_inputs, batch, tuple(F.get_size(first))) if self.avoid_labels else None
         if objects is not None:
-            record = dataclasses.replace(record, bpg=placement.spare_lights(record.bpg, objects, objects.shape[-2:]))
+            record = dataclasses.replace(record, bpg=clearance.spare_lights(record.bpg, objects, objects.shape[-2:]))
         self.last_params = record
         depth = next((x for x in flat_inputs if isinstance(x, Depth)), None)
         intrinsics = next((x for x in flat_inputs if isinstance(x, Intrinsics)), None)
@@ -380,7 +380,7 @@ def _label_objects(flat_inputs, batch: int, size) -> torch.Tensor | None:
                 f"avoid_labels: BoundingBoxes name no image of the batch of {batch}; pass one image per call, "
                 f"or the objects as a Mask of shape ({batch}, H, W)"
             )
-        objects |= placement.object_mask(_xyxy(box), 1, size)
+        objects |= clearance.object_mask(_xyxy(box), 1, size)
     for mask in masks:
         objects |= _mask_objects(mask.as_subclass(torch.Tensor), batch, size)
     return objects[:, None]
