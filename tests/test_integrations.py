@@ -473,6 +473,23 @@ def test_torchvision_avoid_labels_batches_take_masks_per_image_not_boxes(tv):
         transform(tv_tensors.Image(batch), tv_tensors.Mask(masks[:1]))
 
 
+def test_torchvision_avoid_labels_takes_rotated_boxes_by_their_hull(tv):
+    v2, tv_tensors, adapter = tv
+    if not hasattr(tv_tensors.BoundingBoxFormat, "XYWHR"):
+        pytest.skip("torchvision without rotated boxes")
+    transform = adapter.DayToNight(make_pipeline(ing_probability=0.0), avoid_labels=True)
+    # a 40 x 30 box turned 90 degrees about its first corner (10, 40): corners x 10..40, y 0..40
+    boxes = tv_tensors.BoundingBoxes([[10.0, 40.0, 40.0, 30.0, 90.0]], format="XYWHR", canvas_size=(H, W))
+    image = tv_tensors.Image(uint8_chw().float() / 255)
+    lights = 0
+    for _ in range(12):
+        transform(image, boxes)
+        xy = transform.last_params.bpg.light_xy[transform.last_params.bpg.light_mask] * torch.tensor([W, H])
+        lights += len(xy)
+        assert not ((xy[:, 0] >= 10) & (xy[:, 0] < 40) & (xy[:, 1] < 40)).any()
+    assert lights > 12
+
+
 # -- optional dependencies ------------------------------------------------------------------------
 
 
