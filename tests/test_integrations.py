@@ -243,6 +243,10 @@ def test_albumentations_avoid_labels_reads_a_mask_and_needs_bbox_params_for_boxe
         record = DayToNightParams.from_dict(transform.params["daynight_params"])
         xy = record.bpg.light_xy[record.bpg.light_mask] * W
         assert (xy[:, 0] < MASK_COLUMNS.start).all()
+    for _ in range(3):  # images: one set of labels for all of them
+        compose(images=np.stack([day_image(), day_image(seed=1)]), mask=label_mask())
+        record = DayToNightParams.from_dict(transform.params["daynight_params"])
+        assert record.batch_size == 2 and (record.bpg.light_xy[record.bpg.light_mask][:, 0] * W < MASK_COLUMNS.start).all()
     with pytest.raises(ValueError, match="bbox_params"):
         compose(image=day_image(), bboxes=np.array([[1.0, 2.0, 10.0, 12.0]]))
     assert "avoid_labels=True" in repr(transform) and A.from_dict(A.to_dict(compose)).transforms[0].avoid_labels
