@@ -10,7 +10,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daynight_aug.functional import cpu, geometry, ground
+from daynight_aug.functional import cpu, geometry
+from daynight_aug.functional import ground as ground_fit
 from daynight_aug.functional.geometry import (
     backproject,
     depth_to_normals,
@@ -409,7 +410,7 @@ def height_standard_error(metric, k, up, noise=0.01, max_angle_deg=10.0):
     (variance ``(pi / 2 - 1) / N``). Fitted pixels: the stride's grid, valid depth, normal
     (from the noisy depth) within ``max_angle_deg`` of ``up`` (~3,560 of 8,410 here)."""
     h, w = metric.shape[-2:]
-    step = ground._fit_step(h, w, ground.GROUND_FIT_PIXELS)
+    step = ground_fit._fit_step(h, w, ground_fit.GROUND_FIT_PIXELS)
     normals, valid = depth_to_normals_and_mask(metric, k)
     facing = (normals[0].double() * up[:, None, None]).sum(0) >= math.cos(math.radians(max_angle_deg))
     fitted = torch.zeros(h, w, dtype=torch.bool)
@@ -511,15 +512,15 @@ def test_subsampled_fit_uses_the_full_resolution_normals():
     for step in (2, 3, 4, 7):
         with pytest.MonkeyPatch.context() as m:  # the torch path: bit for bit
             m.setenv(cpu.ENV_SWITCH, "0")
-            normals, valid = ground._sampled_normals(depth, k, step)
-        assert torch.equal(normals, ground._subsample(full, step)) and torch.equal(valid, ground._subsample(full_valid, step))
-        fused, fused_valid = ground._sampled_normals(depth, k, step)  # the CPU kernel: to 1 ulp
+            normals, valid = ground_fit._sampled_normals(depth, k, step)
+        assert torch.equal(normals, ground_fit._subsample(full, step)) and torch.equal(valid, ground_fit._subsample(full_valid, step))
+        fused, fused_valid = ground_fit._sampled_normals(depth, k, step)  # the CPU kernel: to 1 ulp
         assert torch.equal(fused_valid, valid) and (fused - normals).abs().max() <= 2.5e-7
     for h, w, most in ((256, 768, 2**14), (500, 741, 2**14), (7, 5, 6), (3, 3, 1), (64, 64, 4096)):
-        step = ground._fit_step(h, w, most)
-        kept = ground._subsample(torch.zeros(1, 1, h, w), step).numel()
-        assert kept <= most and (step == 1 or ground._subsample(torch.zeros(1, 1, h, w), step - 1).numel() > most)
-    assert ground._fit_step(256, 768, 2**14) == 4 and ground._fit_step(256, 768, None) == 1
+        step = ground_fit._fit_step(h, w, most)
+        kept = ground_fit._subsample(torch.zeros(1, 1, h, w), step).numel()
+        assert kept <= most and (step == 1 or ground_fit._subsample(torch.zeros(1, 1, h, w), step - 1).numel() > most)
+    assert ground_fit._fit_step(256, 768, 2**14) == 4 and ground_fit._fit_step(256, 768, None) == 1
     with pytest.raises(ValueError, match="max_pixels"):
         ground_plane(depth, k, max_pixels=0)
 
@@ -602,7 +603,7 @@ def test_masked_median_kernel_selects_the_element_nanmedian_selects():
         got = torch.empty(6, dtype=dtype)
         geometry_kernel.masked_median_(v.numpy(), mask.numpy(), got.numpy())
         assert torch.equal(got.nan_to_num(-9.0), expected.nan_to_num(-9.0))
-        assert torch.equal(ground._masked_median(v, mask).nan_to_num(-9.0), expected.nan_to_num(-9.0))
+        assert torch.equal(ground_fit._masked_median(v, mask).nan_to_num(-9.0), expected.nan_to_num(-9.0))
 
 
 def test_min_pixels_counts_depth_map_pixels_when_subsampled():

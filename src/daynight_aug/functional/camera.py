@@ -34,14 +34,13 @@ def check_depth(depth, name: str = "depth") -> torch.Tensor:
     return depth.to(compute_dtype(depth.dtype))
 
 
-def check_intrinsics(intrinsics, batch: int, dtype, device, batch_source: str) -> torch.Tensor:
+def check_intrinsics(intrinsics, batch: int, dtype, device, batch_source: str, name: str = "intrinsics") -> torch.Tensor:
     """The one check of camera matrices: ``intrinsics`` as ``(B, 3, 3)`` in ``dtype`` on ``device``.
 
     Accepts ``(B, 3, 3)``, or one ``(1, 3, 3)`` / ``(3, 3)`` matrix shared by the batch of
     ``batch_source`` (named in the error), finite, upper triangular with last row ``[0, 0, 1]``
-    and focal lengths ``fx, fy > 0`` (pixels). ``ValueError``/``TypeError`` name ``intrinsics``.
+    and focal lengths ``fx, fy > 0`` (pixels). ``ValueError``/``TypeError`` name ``name``.
     """
-    name = "intrinsics"
     check_tensor(intrinsics, name)
     shape = tuple(intrinsics.shape)
     if shape in ((3, 3), (1, 3, 3)):

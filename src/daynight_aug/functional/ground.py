@@ -13,7 +13,7 @@ import torch
 
 from .._checks import check_tensor
 from . import cpu
-from .camera import check_depth, check_intrinsics, positive_batch_param, ray_xy, valid_depth
+from .camera import DEFAULT_CAMERA_HEIGHT, check_depth, check_intrinsics, positive_batch_param, ray_xy, valid_depth
 from .geometry import depth_to_normals_and_mask, facing_normals, mean_step, normalise
 
 __all__ = ["GROUND_FIT_PIXELS", "ground_plane", "ground_scale", "scale_from_ground"]
@@ -262,7 +262,7 @@ def ground_plane(
 def ground_scale(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
-    camera_height: float | torch.Tensor = 1.65,
+    camera_height: float | torch.Tensor = DEFAULT_CAMERA_HEIGHT,
     normals: torch.Tensor | None = None,
     mask: torch.Tensor | None = None,
     max_angle_deg: float = 10.0,

@@ -23,10 +23,11 @@ import numpy as np
 import torch
 
 from .._checks import check_int
+from ..functional import camera
+from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 
 __all__ = ["DEFAULT_CAMERA_HEIGHT", "check_intrinsics", "load_intrinsics", "matrix_for", "needs_first_size"]
 
-DEFAULT_CAMERA_HEIGHT = 1.65  # metres: KITTI's camera above the road (Geiger et al., IJRR 2013)
 _FIELDS = ("fx", "fy", "cx", "cy")
 _SIZE = ("width", "height")
 
@@ -92,12 +93,9 @@ def _check_matrix(value, name: str) -> list[list[float]]:
             isinstance(row, (list, tuple)) and len(row) == 3 and all(map(_is_number, row)) for row in value
         )
         rows = np.array(value, dtype=np.float64) if numeric else None
-    if not numeric:
-        raise ValueError(f"{name}: expected a 3x3 matrix of numbers (pixels), got {value!r}")
-    if rows.shape != (3, 3) or not np.isfinite(rows).all():
-        raise ValueError(f"{name}: expected a finite 3x3 matrix or {{fx, fy, cx, cy}}, got {value!r}")
-    if not (rows[0, 0] > 0 and rows[1, 1] > 0):
-        raise ValueError(f"{name}: expected focal lengths fx, fy > 0 (pixels), got {rows[0, 0]}, {rows[1, 1]}")
+    if not numeric or rows.shape != (3, 3):
+        raise ValueError(f"{name}: expected a 3x3 matrix of numbers (pixels) or {{fx, fy, cx, cy}}, got {value!r}")
+    camera.check_intrinsics(torch.from_numpy(rows), 1, torch.float64, "cpu", "one image", name)  # finite, fx, fy > 0
     return rows.tolist()
 
 
