@@ -1,4 +1,4 @@
-"""The samplers (daynight_aug.sampling) and their portable float64 math (daynight_aug._portable_math).
+"""The samplers (daynight_aug.sampling) and their portable float64 math (daynight_aug.portable_math).
 
 The math is checked against libm within a few float64 ulp (never exactly: libm's last bit is
 what differs between CPUs); the distributions with fixed seeds and tolerances of 5 standard
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from daynight_aug import _portable_math, sampling
+from daynight_aug import portable_math, sampling
 from conftest import generator
 
 N = 40_000  # draws per statistical check: 5 standard errors of a frequency are <= 0.0125
@@ -25,21 +25,21 @@ def _ulps(got: np.ndarray, want: np.ndarray) -> float:
 
 def test_exp_and_log_are_within_two_float64_ulp_of_libm():
     x = np.linspace(-700.0, 700.0, 20_001)
-    assert _ulps(_portable_math.exp(x), np.array([math.exp(v) for v in x])) <= 2
+    assert _ulps(portable_math.exp(x), np.array([math.exp(v) for v in x])) <= 2
     y = np.exp(np.linspace(-700.0, 700.0, 20_001))
     want = np.array([math.log(v) for v in y])
     away_from_1 = np.abs(want) > 1e-3  # near log 1 = 0 the error is absolute
-    assert _ulps(_portable_math.log(y)[away_from_1], want[away_from_1]) <= 2
-    assert np.max(np.abs(_portable_math.log(y) - want)) < 4e-16 * np.maximum(1.0, np.abs(want)).max()
+    assert _ulps(portable_math.log(y)[away_from_1], want[away_from_1]) <= 2
+    assert np.max(np.abs(portable_math.log(y) - want)) < 4e-16 * np.maximum(1.0, np.abs(want)).max()
 
 
 def test_cos_and_sin_are_within_float64_rounding_of_libm():
     angle = np.linspace(-40.0, 40.0, 20_001)
-    cos, sin = _portable_math.cos_sin(angle)
+    cos, sin = portable_math.cos_sin(angle)
     bound = 1e-15 + 2.5e-16 * np.abs(angle)  # angle / (2 pi) rounds to 2**-53 relative
     assert np.all(np.abs(cos - np.cos(angle)) < bound) and np.all(np.abs(sin - np.sin(angle)) < bound)
     quarter_turns = np.arange(-8, 9) / 4  # exact quadrant boundaries
-    cos, sin = _portable_math.cos_sin_turns(quarter_turns)
+    cos, sin = portable_math.cos_sin_turns(quarter_turns)
     assert np.array_equal(np.abs(cos) + np.abs(sin), np.ones(17))
 
 

@@ -3,7 +3,7 @@
 Every draw comes from the explicit ``generator`` (``None``: torch's global generator) as integers
 (``torch.randint``, pure integer arithmetic on any device), which become float64 uniforms exactly.
 Everything computed from them uses correctly rounded float64 ``+ - * / sqrt`` and the fixed
-polynomials of :mod:`daynight_aug._portable_math`, and is then rounded once to the output dtype.
+polynomials of :mod:`daynight_aug.portable_math`, and is then rounded once to the output dtype.
 So a generator state gives the same bits on every CPU (torch's own ``uniform_``/``exp``/``randn``
 are vectorised by instruction set and differ in the last bit between machines).
 """
@@ -17,7 +17,7 @@ import math
 import numpy as np
 import torch
 
-from . import _portable_math
+from . import portable_math
 
 _GRID_BITS = 52  # k in [0, 2**52): the uniform (2k + 1) 2**-53 is exact in float64
 _GRID_STEP = 2.0 ** -(_GRID_BITS + 1)
@@ -66,13 +66,13 @@ def uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
 def log_uniform(bounds, shape, generator=None, dtype=torch.float32) -> torch.Tensor:
     """Samples whose log is ``U(log min, log max)`` (the paper's intensity distributions)."""
     lo, hi = _log_bounds(*(float(v) for v in bounds))
-    return _tensor(_portable_math.exp(lo + (hi - lo) * unit_uniform(shape, generator)), dtype)
+    return _tensor(portable_math.exp(lo + (hi - lo) * unit_uniform(shape, generator)), dtype)
 
 
 @functools.lru_cache(maxsize=64)
 def _log_bounds(lo: float, hi: float) -> tuple[float, float]:
-    """``(log lo, log hi)`` by :func:`daynight_aug._portable_math.log`, once per range."""
-    return tuple(float(v) for v in _portable_math.log(np.array([lo, hi])))
+    """``(log lo, log hi)`` by :func:`daynight_aug.portable_math.log`, once per range."""
+    return tuple(float(v) for v in portable_math.log(np.array([lo, hi])))
 
 
 def normal(shape, generator=None, mean: float = 0.0, std: float = 1.0, dtype=torch.float32) -> torch.Tensor:
@@ -81,7 +81,7 @@ def normal(shape, generator=None, mean: float = 0.0, std: float = 1.0, dtype=tor
     ``U1`` of every element drawn first, then ``U2``."""
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     u1, u2 = unit_uniform((2, *shape), generator)
-    z = np.sqrt(-2.0 * _portable_math.log(u1)) * _portable_math.cos_sin_turns(u2)[0]
+    z = np.sqrt(-2.0 * portable_math.log(u1)) * portable_math.cos_sin_turns(u2)[0]
     return _tensor(mean + std * z, dtype)
 
 

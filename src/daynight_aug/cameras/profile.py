@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import _portable_math
+from .. import portable_math
 from ..sampling import normal, unit_uniform
 
 _FIT_KEYS = ("slope", "bias", "sigma")
@@ -244,11 +244,11 @@ class ProfileTable:
         Draw order (fixed, so results are reproducible): three standard normals per sample for the
         Gaussian, Tukey and row fits, then one uniform per sample for the Tukey lambda.
         """
-        log_gain = _portable_math.log(gain.double().numpy())  # float64 math with the same bits on every CPU
+        log_gain = portable_math.log(gain.double().numpy())  # float64 math with the same bits on every CPU
         z = normal((3, gain.shape[0]), generator, dtype=torch.float64).numpy()
         fits = np.stack([self._fits[key][camera_index].numpy() for key in ("gaussian_read", "tukey_read", "row")])
         slope, bias, sigma = fits.transpose(2, 0, 1)  # (3, B) each
-        scales = torch.from_numpy(_portable_math.exp(slope * log_gain + bias + sigma * z)).float()
+        scales = torch.from_numpy(portable_math.exp(slope * log_gain + bias + sigma * z)).float()
         pick = torch.from_numpy(unit_uniform(gain.shape[0], generator))
         slot = torch.floor(pick * self._lambda_counts[camera_index]).long()
         lambdas = self._lambdas[camera_index, slot].float()

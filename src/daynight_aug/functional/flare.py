@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .. import _portable_math
+from .. import portable_math
 from .._checks import POSITIVE, check_parameter
 from ..constants import BANK_GAMMA, LUMA
 from . import cpu
@@ -138,7 +138,7 @@ def blur_light_source(light: torch.Tensor, sigma, max_sigma: float | None = None
 def gaussian_taps(sigma: float, size: int) -> np.ndarray:
     """The normalised 1-D Gaussian of ``sigma`` px over ``size`` taps (kornia's kernel), float32,
     with the taps below :data:`BLUR_TAP_FLOOR` dropped from both ends (never the centre)."""
-    taps = _portable_math.exp(_negative_squares(size) / (2 * sigma * sigma))  # the same bits on every CPU
+    taps = portable_math.exp(_negative_squares(size) / (2 * sigma * sigma))  # the same bits on every CPU
     taps /= math.fsum(taps)
     keep = int(np.count_nonzero(taps[size // 2 :] >= BLUR_TAP_FLOOR))
     return taps[size // 2 - keep + 1 : size // 2 + keep].astype(np.float32)
@@ -217,7 +217,7 @@ def placement_boxes(center_xy, side, angle, source_size: int, image_size) -> np.
     ``side / (2 source_size)``) and one pixel of margin. A light outside the frame gets an empty box.
     """
     h, w = image_size
-    cos, sin = _portable_math.cos_sin(angle.tolist())  # the same bits on every CPU, as the warp's
+    cos, sin = portable_math.cos_sin(angle.tolist())  # the same bits on every CPU, as the warp's
     spread = (np.abs(cos) + np.abs(sin)).tolist()
     boxes = []
     for (cx, cy), s, k in zip(center_xy.reshape(-1, 2).tolist(), side.tolist(), spread):
@@ -237,7 +237,7 @@ def _placement_matrix(cx: float, cy: float, side: float, angle: float, flip: boo
     ``grid_sample``'s pixel coordinate ``((g + 1) size - 1) / 2`` (``align_corners=False``)."""
     k = size / side  # source pixels per output pixel, i.e. (size / 2) / half
     mirror = -1.0 if flip else 1.0
-    cos, sin = (float(v) for v in _portable_math.cos_sin(angle))  # libm's differ by CPU
+    cos, sin = (float(v) for v in portable_math.cos_sin(angle))  # libm's differ by CPU
     (a, b), (c, d) = (mirror * cos * k, mirror * sin * k), (-sin * k, cos * k)
     dx, dy, centre = x0 + 0.5 - cx, y0 + 0.5 - cy, (size - 1) / 2
     return np.array([[a, b, (a * dx + b * dy) + centre], [c, d, (c * dx + d * dy) + centre]])  # no BLAS, no FMA

@@ -11,7 +11,7 @@ import math
 
 import torch
 
-from .. import _portable_math
+from .. import portable_math
 from .._checks import check_tensor
 from . import cpu
 from .camera import DEFAULT_CAMERA_HEIGHT, check_depth, check_intrinsics, positive_batch_param, ray_xy, valid_depth
@@ -237,7 +237,7 @@ def ground_plane(
             raise ValueError(f"normals: expected shape {(b, 3, hh, ww)}, got {tuple(normals.shape)}")
         normals_c, has_normal = normalise(_subsample(normals, step).to(device=device, dtype=out_dtype), torch.ones_like(allowed))
 
-    cos_max = float(_portable_math.cos_sin(math.radians(max_angle_deg))[0])  # libm's cos differs by CPU
+    cos_max = float(portable_math.cos_sin(math.radians(max_angle_deg))[0])  # libm's cos differs by CPU
     fused = None
     if cpu.accepts(depth_c, dtypes=(torch.float32, torch.float64)):  # the rest of the fit in one kernel
         tolerances = [f * inlier_tolerance for f in _REFINE_FACTORS]
