@@ -184,7 +184,9 @@ def test_recovered_profile_drives_imaging_noise_with_the_simulated_photon_transf
     # each variance of n = 16,384 pixels has relative SE sqrt(2 / n) = 1.1 %; the drawn read sigma
     # adds exp(sigma_hat z) with sigma_hat < 0.02; 6 % is > 4 SE
     assert torch.allclose(variance, expected, rtol=0.06)
-    assert torch.allclose(noisy.mean(dim=(1, 2, 3)), levels.double(), atol=0.5)
+    # the mean of n pixels has SE sqrt(var / n): 0.7 DN at 8000 DN (a fixed 0.5 DN was < 1 SE)
+    standard_error = torch.sqrt(expected / raw[0].numel())
+    assert torch.all((noisy.mean(dim=(1, 2, 3)) - levels.double()).abs() < 5 * standard_error)
 
 
 def test_calibrate_profile_returns_a_profile_and_errors_name_the_argument():
