@@ -179,7 +179,9 @@ def test_cli_depth_options_and_failures(tmp_path, capsys):
     assert main(argv) == 0
     captured = capsys.readouterr()
     # an image without a depth map is rendered without reflections, with a warning, not failed
-    assert "rendered 2 (1 without a depth map: no reflections), skipped 0 (already done), failed 0 of 2" in captured.out
+    # (whether x.png's light stage fires depends on its key's draws: the summary may also count it)
+    assert "rendered 2 (1 without a depth map: no reflections" in captured.out
+    assert "skipped 0 (already done), failed 0 of 2" in captured.out
     assert "warning: no depth map w.npy or .png" in captured.err and "rendered w.png without reflections" in captured.err
     header = json.loads((tmp_path / "out" / PIPELINE_FILE).read_text())
     assert header["metric_depth"] is True and header["camera_height"] is None
