@@ -20,26 +20,34 @@ import torch
 
 from ._checks import check_image, check_int, check_probability
 from ._rng import check_seed, generator_from_state, generator_state
+from .night import NightExposure, NightParams
 from .params import Params
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
+from .functional import night as night_fn
 from .transforms.base import batch_size_of
+from .transforms.brightness_peak import default_intrinsics
 
 _MASK64 = (1 << 64) - 1
 KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
 PRESETS = ("paper", "physical", "night", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
 LIGHT_PRESETS = PRESETS[:4]  # the presets that place light sources (the others are noise only)
-# preset("night"): the frame's exposure relative to the day one after the camera's own gain,
-# as s_d of Eq. 4 (linear factor s_d ** g_f ~ 0.003-0.06): street-lit city nights are 10-50 lx
-# against 1,000-100,000 lx of daylight, and auto-exposure and gain win back much, not all, of it.
-NIGHT_DARKEN = (0.05, 0.25)
-# Sky and far background (no depth, or beyond 60 m) are darker still: no lamp lights them.
+# preset("night"): the ambient light and the camera's exposure are NightExposure's
+# (functional.night); s_d is then set from them per sample, so its drawn range does not matter.
+# Sky and far background (a sky= mask, invalid depth or beyond 60 m) are darker still: no lamp
+# lights them. Pixels without depth are not sky: they are lit as the geometric prior says.
 NIGHT_BACKGROUND = (0.2, 0.5)
 # Auto-exposure target, mean linear luminance (encoded ~0.07-0.12): where the lights would
 # make the frame brighter, the camera exposes it down (a lamp in a room), never up.
 NIGHT_EXPOSURE = (0.005, 0.015)
-# Radiant intensity of the placed lights, white level x m^2 of the night exposure: brighter than
-# the default, since they are now the main light (a 2,000 cd street lamp at a 100-200 lx white).
-NIGHT_LIGHTS = (2.0, 20.0)
+# The placed lights' intensity against the ambient's illuminance, I / E_ambient in m^2 (the
+# record's light_intensity is this times the ambient's exposed level): a lamp h metres from the
+# surfaces it lights gives them E ~ I / h^2, and where its lamps make a scene's ambient,
+# I / E ~ h^2: 4-36 m^2 for h = 2-6 m (a porch or ceiling lamp to a residential street lamp).
+NIGHT_LIGHTS = (4.0, 36.0)
+# Light-source size s_F as a fraction of the long side (paper: 0.5-2): at a night exposure the
+# lights are the scene's main light, and a glare as large as the frame would hide what they
+# light; a quarter to the whole long side (measured in docs/pipeline.md#the-night-preset).
+NIGHT_FLARE_SCALE = (0.25, 1.0)
 
 
 def _mix64(x: int) -> int:
@@ -72,8 +80,24 @@ class DayToNightParams(Params):
     ing_fired: torch.Tensor
     bpg: BrightnessPeakParams
     ing: ImagingNoiseParams
+    night: NightParams | None = None
 
-    nested = {"bpg": BrightnessPeakParams, "ing": ImagingNoiseParams}
+    nested = {"bpg": BrightnessPeakParams, "ing": ImagingNoiseParams, "night": NightParams}
+
+    def to_dict(self) -> dict:
+        """:meth:`Params.to_dict`, without ``night`` where there is none (records of pipelines
+        without a night exposure are as they were before it existed)."""
+        data = super().to_dict()
+        if self.night is None:
+            del data["night"]
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict, name: str | None = None):
+        """:meth:`Params.from_dict`; a record without ``night`` has none."""
+        if isinstance(data, dict) and "night" not in data:
+            data = {**data, "night": None}
+        return super().from_dict(data, name)
 
 
 class DayToNight:
@@ -93,15 +117,30 @@ class DayToNight:
     seed : int, optional
         Pipeline seed ``S`` of the seeding scheme (module docstring), an int in
         ``[0, 2**64 - 1]``; None: a random one.
+    night : NightExposure, optional
+        A night exposure (``docs/pipeline.md``): the ambient light, auto-exposure and the
+        capture's gain set BrightnessPeak's ``darken`` and ImagingNoise's ``ratio`` per sample,
+        and images without depth get the geometric prior's. ``preset("night")`` has one.
+    depth_estimator : callable, optional
+        ``image (B, 3, H, W) -> depth (B, 1, H, W)`` (or ``(B, H, W)``), larger is farther, up to
+        scale (made metric from ``camera_height``, as given depth) or metric with
+        ``camera_height=None``: a monocular network the user has. Called, without gradients,
+        where no depth is passed; without ``intrinsics``, KITTI's camera resized to the image.
+        Not part of :meth:`to_dict`.
 
     Depth for the re-rendering (``depth``, ``intrinsics``, ``camera_height``, ``flat_ground``)
-    is passed through to BrightnessPeak. In training, compensate only the depth network's input,
+    is passed through to BrightnessPeak; ``sky`` ``(B, 1, H, W)`` bool marks the sky for a
+    night exposure (it gets ``background_darken``). In training, compensate only the depth network's input,
     never the pose network's or the loss images (paper Sec. 3.1).
     """
 
-    def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
+    def __init__(
+        self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None, night=None, depth_estimator=None,
+    ):
         self.bpg = BrightnessPeak() if bpg is None else _stage(bpg, BrightnessPeak, "bpg")
         self.ing = ImagingNoise() if ing is None else _stage(ing, ImagingNoise, "ing")
+        self.night = None if night is None else _stage(night, NightExposure, "night")
+        self.depth_estimator = _estimator(depth_estimator)
         self.bpg_probability = bpg_probability
         self.ing_probability = ing_probability
         self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else check_seed(seed)
@@ -127,33 +166,41 @@ class DayToNight:
         self._ing_probability = check_probability(value, "ing_probability")
 
     @classmethod
-    def preset(cls, name: str, seed=None, bank=None) -> DayToNight:
-        """A named configuration. ``bank`` replaces the procedural light-source bank.
+    def preset(cls, name: str, seed=None, bank=None, depth_estimator=None) -> DayToNight:
+        """A named configuration. ``bank`` replaces the procedural light-source bank;
+        ``depth_estimator``: see the class.
 
         * ``paper``: every choice of the paper, its lighting model included
           (``BrightnessPeak(lighting="paper")``), both stages at probability 0.5.
         * ``physical``: the library's defaults (physical lighting), both stages at 0.5.
-        * ``night``: a relit night (beyond the paper), both stages always: the day light
-          dimmed to a night exposure (:data:`NIGHT_DARKEN`), sky and far background darker
-          still (:data:`NIGHT_BACKGROUND`, with depth), the placed lights as the main
-          illumination through the re-rendering, then sensor noise. Unlike the paper's ING,
-          which restores the input's brightness, the frame stays dark.
+        * ``night``: a relit night (beyond the paper), both stages always: an ambient light of
+          a sampled level and colour and the camera's auto-exposure (:class:`NightExposure`),
+          sky and far background darker still (:data:`NIGHT_BACKGROUND`, from depth or a
+          ``sky=`` mask), the placed lights lighting the scene through the re-rendering (the
+          geometric prior where there is no depth), then the sensor noise of that capture.
+          Unlike the paper's ING, which restores the input's brightness, the frame stays dark.
         * ``bpg_only``, ``ing_only``: one stage at probability 1 (physical lighting).
         * ``P``, ``N``, ``TL``, ``P+N``, ``P+TL``: a noise composition of the paper's ablations,
           ING only, probability 1.
         """
         if name not in PRESETS:
             raise ValueError(f"name: expected one of {PRESETS}, got {name!r}")
+        pipeline = cls._preset(name, seed, bank)
+        return pipeline if depth_estimator is None else cls.from_any(pipeline, depth_estimator=depth_estimator)
+
+    @classmethod
+    def _preset(cls, name: str, seed, bank) -> DayToNight:
+        """:meth:`preset` without the depth estimator."""
         if name == "paper":
             return cls(BrightnessPeak(bank, lighting="paper"), ImagingNoise(), 0.5, 0.5, seed)
         if name == "physical":
             return cls(BrightnessPeak(bank), ImagingNoise(), 0.5, 0.5, seed)
         if name == "night":
             bpg = BrightnessPeak(
-                bank, darken_range=NIGHT_DARKEN, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE,
+                bank, scale_range=NIGHT_FLARE_SCALE, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE,
                 light_intensity_range=NIGHT_LIGHTS,
             )
-            return cls(bpg, ImagingNoise(), 1.0, 1.0, seed)
+            return cls(bpg, ImagingNoise(), 1.0, 1.0, seed, night=NightExposure())
         if name == "bpg_only":
             return cls(BrightnessPeak(bank), ImagingNoise(), 1.0, 0.0, seed)
         from .flares import ProceduralBank
@@ -166,10 +213,17 @@ class DayToNight:
     def from_any(cls, pipeline=None, **kwargs) -> DayToNight:
         """A pipeline from a ``DayToNight``, its :meth:`to_dict`, or (None) constructor kwargs.
 
-        The adapters' constructors take any of the three.
+        The adapters' constructors take any of the three. ``depth_estimator`` alone may come
+        with a pipeline: the result is a copy of it (sharing its stages) with that estimator.
         """
         if pipeline is None:
             return cls(**kwargs)
+        if set(kwargs) == {"depth_estimator"}:
+            base = cls.from_any(pipeline)
+            copy = cls.__new__(cls)
+            copy.__setstate__(base.__getstate__())  # its own generator, in the same state
+            copy.depth_estimator = _estimator(kwargs["depth_estimator"])
+            return copy
         if kwargs:
             raise TypeError(f"DayToNight: pass either pipeline or pipeline kwargs, got both (pipeline and {sorted(kwargs)})")
         if isinstance(pipeline, dict):
@@ -218,7 +272,8 @@ class DayToNight:
         g = self._own_generator() if generator is None else generator
         bpg_fired = torch.rand(b, generator=g) < self.bpg_probability
         ing_fired = torch.rand(b, generator=g) < self.ing_probability
-        return DayToNightParams(bpg_fired, ing_fired, self.bpg.sample_params(b, g), self.ing.sample_params(b, g))
+        bpg, ing = self.bpg.sample_params(b, g), self.ing.sample_params(b, g)
+        return DayToNightParams(bpg_fired, ing_fired, bpg, ing, None if self.night is None else self.night.sample_params(b, g))
 
     def sample_params_for_keys(self, key) -> DayToNightParams:
         """One record per key, each drawn from its own keyed generator, concatenated."""
@@ -235,6 +290,9 @@ class DayToNight:
                 raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
         self.bpg.check_params(params.bpg, f"{name}.bpg")
         self.ing.check_params(params.ing, f"{name}.ing")
+        if (params.night is None) != (self.night is None):
+            expected = "no night draws" if self.night is None else "a record with night draws"
+            raise ValueError(f"{name}.night: this pipeline expects {expected}, got {'none' if params.night is None else 'some'}")
 
     def apply(self, image: torch.Tensor, params: DayToNightParams, **aux) -> torch.Tensor:
         """Deterministic given ``params``; stages run only on the samples where they fired.
@@ -242,14 +300,37 @@ class DayToNight:
         The record is validated first (:meth:`check_params`).
         """
         batched, was_unbatched = check_image(image)
-        out = self._apply_validated(batched, params, aux)
+        out = self._apply_validated(batched, params, self._scene_aux(batched, params, aux))
         return out[0] if was_unbatched else out
+
+    def _scene_aux(self, batched: torch.Tensor, params, aux: dict) -> dict:
+        """``aux`` with depth where none is given: the ``depth_estimator``'s, else (with a night
+        exposure) the geometric prior's (metric, so ``camera_height`` becomes None)."""
+        if aux.get("depth") is not None or aux.get("flat_ground", False) is True:
+            return aux
+        if self.depth_estimator is not None:
+            intrinsics = aux.get("intrinsics")
+            if intrinsics is None:
+                intrinsics = default_intrinsics(*batched.shape[-2:], batched.shape[0], batched.device)
+            return {**aux, "depth": _estimated_depth(self.depth_estimator, batched), "intrinsics": intrinsics}
+        if isinstance(params, DayToNightParams) and params.night is not None and self.night is not None:
+            depth, intrinsics = self.night.prior_depth(batched, params.night, aux.get("intrinsics"), aux.get("camera_height", 1.65))
+            return {**aux, "depth": depth, "intrinsics": intrinsics, "camera_height": None}
+        return aux
 
     def _apply_validated(self, batched: torch.Tensor, params: DayToNightParams, aux: dict) -> torch.Tensor:
         """:meth:`apply` on an image checked by ``check_image``; checks the record."""
         self.check_params(params)
         if params.batch_size != batched.shape[0]:
             raise ValueError(f"params: expected a record of {batched.shape[0]} samples, got {params.batch_size}")
+        sky = aux.get("sky")
+        aux = {k: v for k, v in aux.items() if k != "sky"}
+        if params.night is not None:
+            aux["ambient"] = night_fn.ambient_multiplier(
+                params.night.ambient_cct.to(batched.device), params.bpg.gamma.to(batched.device), _sky_mask(sky, batched), params.bpg.background_darken,
+            )
+        elif sky is not None:
+            raise ValueError("sky: a sky mask is used by a night exposure (DayToNight(night=...), preset('night')), this pipeline has none")
         out = batched
         for fired, stage, stage_params, stage_aux in (
             (params.bpg_fired, self.bpg, params.bpg, aux),
@@ -271,7 +352,9 @@ class DayToNight:
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
 
         ``aux`` (depth, intrinsics, camera_height, flat_ground) goes to BrightnessPeak; with depth,
-        the returned record holds the resolved metric scale and light positions.
+        the returned record holds the resolved metric scale and light positions. ``sky``: see
+        the class. With a night exposure, the record holds the exposure's ``bpg.darken`` and
+        ``ing.ratio``.
         """
         batched, was_unbatched = check_image(image)
         b = batched.shape[0]
@@ -281,7 +364,16 @@ class DayToNight:
                 raise ValueError(f"key: expected {b} keys for {b} images, got {params.batch_size}")
         else:
             params = self.sample_params(b, generator)
-        params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
+        aux = self._scene_aux(batched, params, aux)
+        params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **{k: v for k, v in aux.items() if k != "sky"}))
+        if params.night is not None:
+            darken, ratio, level = self.night.expose(batched, params.night, params.bpg.gamma, params.bpg.exposure_target)
+            bpg = params.bpg
+            intensity = bpg.light_intensity * level.to(bpg.light_intensity.device)[:, None]  # NIGHT_LIGHTS: J / E_ambient
+            params = dataclasses.replace(
+                params, bpg=dataclasses.replace(bpg, darken=darken.to(bpg.darken.device), light_intensity=intensity),
+                ing=dataclasses.replace(params.ing, ratio=ratio.to(params.ing.ratio.device)),
+            )
         out = self._apply_validated(batched, params, aux)
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
@@ -289,14 +381,18 @@ class DayToNight:
     # -- configuration ---------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
-        """JSON-safe configuration (the light-source bank by its description)."""
-        return {
+        """JSON-safe configuration (the light-source bank by its description; ``night`` only
+        where there is a night exposure; the ``depth_estimator`` is not saved)."""
+        data = {
             "seed": self.seed,
             "bpg_probability": self.bpg_probability,
             "ing_probability": self.ing_probability,
             "bpg": self.bpg.config(),
             "ing": self.ing.config(),
         }
+        if self.night is not None:
+            data["night"] = self.night.config()
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> DayToNight:
@@ -305,12 +401,18 @@ class DayToNight:
 
         bpg = dict(data["bpg"])
         bank = from_description(bpg.pop("bank"))
-        return cls(BrightnessPeak(bank, **bpg), ImagingNoise(**data["ing"]), data["bpg_probability"], data["ing_probability"], data["seed"])
+        night = None if data.get("night") is None else NightExposure(**data["night"])
+        return cls(
+            BrightnessPeak(bank, **bpg), ImagingNoise(**data["ing"]), data["bpg_probability"], data["ing_probability"], data["seed"], night=night,
+        )
 
     def __repr__(self) -> str:
         return (
             f"DayToNight(bpg={self.bpg!r}, ing={self.ing!r}, bpg_probability={self.bpg_probability}, "
-            f"ing_probability={self.ing_probability}, seed={self.seed})"
+            f"ing_probability={self.ing_probability}, seed={self.seed}"
+            + ("" if self.night is None else f", night={self.night!r}")
+            + ("" if self.depth_estimator is None else f", depth_estimator={self.depth_estimator!r}")
+            + ")"
         )
 
 
@@ -333,6 +435,37 @@ def _stage(value, kind: type, name: str):
     if not isinstance(value, kind):
         raise TypeError(f"{name}: expected a daynight_aug.{kind.__name__} or None, got {type(value).__name__}")
     return value
+
+
+def _estimator(value):
+    """``value`` if it is a callable or None, else ``TypeError``."""
+    if value is not None and not callable(value):
+        raise TypeError(f"depth_estimator: expected a callable image -> depth or None, got {type(value).__name__}")
+    return value
+
+
+def _estimated_depth(estimator, image: torch.Tensor) -> torch.Tensor:
+    """The estimator's depth of ``image`` as ``(B, 1, H, W)`` in the image's dtype, checked."""
+    with torch.no_grad():
+        depth = estimator(image)
+    b, _, h, w = image.shape
+    if not isinstance(depth, torch.Tensor):
+        raise TypeError(f"depth_estimator: expected it to return a torch.Tensor, got {type(depth).__name__}")
+    if tuple(depth.shape) not in ((b, 1, h, w), (b, h, w)):
+        raise ValueError(f"depth_estimator: expected it to return depth of shape {(b, 1, h, w)} or {(b, h, w)}, got {tuple(depth.shape)}")
+    return depth.reshape(b, 1, h, w).to(image)
+
+
+def _sky_mask(sky, image: torch.Tensor):
+    """A ``sky`` mask as ``(B, 1, H, W)`` bool on the image's device, or None."""
+    if sky is None:
+        return None
+    b, _, h, w = image.shape
+    if not isinstance(sky, torch.Tensor) or sky.dtype != torch.bool:
+        raise TypeError(f"sky: expected a bool torch.Tensor, got {getattr(sky, 'dtype', type(sky).__name__)}")
+    if tuple(sky.shape) not in ((b, 1, h, w), (b, h, w), (1, h, w), (h, w)):
+        raise ValueError(f"sky: expected a mask of shape {(b, 1, h, w)} or {(b, h, w)}, got {tuple(sky.shape)}")
+    return sky.reshape(-1, 1, h, w).expand(b, 1, h, w).to(image.device)
 
 
 def _keys(key) -> list[tuple[int, int]]:

@@ -89,7 +89,7 @@ if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than
 __all__ = ["DayToNight", "follow_intrinsics"]
 
 _SEED_BOUND = 2**62
-_PIPELINE_ARGS = ("bpg", "ing", "bpg_probability", "ing_probability", "seed")
+_PIPELINE_ARGS = ("bpg", "ing", "bpg_probability", "ing_probability", "seed", "night", "depth_estimator")
 
 
 class DayToNight(ImageOnlyTransform):

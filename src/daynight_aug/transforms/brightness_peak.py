@@ -55,7 +55,7 @@ class BrightnessPeakParams(Params):
         street-lamp or headlight height range (``placement="height"``); see ``resolve``.
     light_intensity : (B, N) radiant intensity ``J`` of each light in white level x m^2
         (``lighting="physical"``).
-    background_darken : (B,) extra factor on sky and far background (invalid depth or beyond
+    background_darken : (B,) extra factor on sky and far background (+inf depth or beyond
         ``far_depth``), multiplying ``s_d`` there; 1 leaves them as the rest.
     exposure_target : (B,) the auto-exposure's target mean linear luminance; 1 (the default)
         never changes the exposure.
@@ -193,7 +193,7 @@ class BrightnessPeak(RandomTransform):
     reflection_gain : float
         Multiplies the reflections, >= 0 (1: the model as stated).
     background_darken_range : (float, float)
-        With depth: an extra factor on ``s_d`` for sky and far background (invalid depth or
+        With depth: an extra factor on ``s_d`` for sky and far background (depth +inf or
         beyond ``far_depth`` metres), in (0, 1]. Default (1, 1): none (paper).
     far_depth : float
         Metres beyond which the background counts as far.
@@ -443,9 +443,13 @@ class BrightnessPeak(RandomTransform):
 
     def _apply(
         self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
-        camera_height=1.65, flat_ground: bool = False, host=None,
+        camera_height=1.65, flat_ground: bool = False, host=None, ambient=None,
     ) -> torch.Tensor:
+        """``ambient`` (B, 3, 1 or H, 1 or W), optional: a factor in [0, 1] on the day image in
+        Eq. 4 only, not in the albedo (``functional.night.ambient_multiplier``: the night's
+        ambient colour and sky)."""
         b, _, h, w = image.shape
+        lit_day = image if ambient is None else image * ambient
         host = params if host is None else host
         lights = self.light_sources(params, image.device, host)
         encoded = fn.encode_light_source(lights, params.gamma)
@@ -464,7 +468,7 @@ class BrightnessPeak(RandomTransform):
         )
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
-            return self._composite(image, light_sum, params, host)
+            return self._composite(lit_day, light_sum, params, host)
         if _needs_resolving(host):
             params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
@@ -472,11 +476,11 @@ class BrightnessPeak(RandomTransform):
         metric = depth * params.metric_scale.reshape(-1, 1, 1, 1)
         if self.lighting == "paper":  # paper Eq. 6: I_LR = I_L + sum_i I_R, after Eq. 4
             reflected = self.reflections(image, params, lights, metric, intrinsics)
-            darkened = self._darken_background(image, params, metric, measured)
+            darkened = self._darken_background(lit_day, params, metric, measured)
             return torch.clamp(self._composite(darkened, light_sum, params, host) + reflected, 0.0, 1.0)
         # the placed lights are this call's own tensor: the kernel adds the reflections into it
         lit = self.reflections(image, params, lights, metric, intrinsics, add_to=light_sum)
-        return self._composite(self._darken_background(image, params, metric, measured), lit, params, host)
+        return self._composite(self._darken_background(lit_day, params, metric, measured), lit, params, host)
 
     def _darken_background(self, image, params, metric_depth, measured: bool) -> torch.Tensor:
         """``image`` times :meth:`_background_factor` where the depth is measured; the image
@@ -495,13 +499,13 @@ class BrightnessPeak(RandomTransform):
         return fn.composite_gamma(image, light_sum, params.darken, params.gamma, self.rolloff, exposure)
 
     def _background_factor(self, params, metric_depth) -> torch.Tensor:
-        """(B, 1, H, W): ``background_darken`` on sky and far pixels (invalid depth or beyond
+        """(B, 1, H, W): ``background_darken`` on sky and far pixels (depth +inf or beyond
         ``far_depth``), 1 elsewhere; applied to the day image before Eq. 4. On CPU, where no
         sample darkens its background (the default), None (no full-image passes)."""
         factor = params.background_darken.to(metric_depth).reshape(-1, 1, 1, 1)
         if metric_depth.device.type == "cpu" and bool((factor == 1).all()):  # no host sync on CPU
             return None
-        far = ~(torch.isfinite(metric_depth) & (metric_depth > 0) & (metric_depth <= self.far_depth))
+        far = metric_depth > self.far_depth  # +inf (sky) too; 0 and NaN are unknown, not sky
         return torch.where(far, factor, torch.ones((), dtype=metric_depth.dtype, device=metric_depth.device))
 
     def reflections(self, image, params, lights, metric_depth, intrinsics, add_to=None) -> torch.Tensor:
