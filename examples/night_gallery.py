@@ -152,10 +152,14 @@ def figure(path: str, side: int = 256, key: int = 0, seed: int = 0) -> None:
     pipelines = [DayToNight.preset(name, seed=seed) for name in GALLERY_PRESETS]
     height = side * 3 // 4
     rows = []
-    for image, aux in scenes:
+    for row, (image, aux) in enumerate(scenes):
         panels = [image] + [p(image, key=(0, key), **aux) for p in pipelines]
         width = round(image.shape[-1] * height / image.shape[-2])
-        rows.append(np.concatenate([quantise(F.interpolate(x[None], size=(height, width), mode="area")[0]) for x in panels], axis=1))
+        tiles = [np.ascontiguousarray(quantise(F.interpolate(x[None], size=(height, width), mode="area")[0])) for x in panels]
+        for tile, label in zip(tiles, ("day" + (" (depth)" if aux else ""), *GALLERY_PRESETS)):
+            if row == 0 or aux:  # names on the first row, and "depth" on the motorcycle's
+                cv2.putText(tile, label, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.concatenate(tiles, axis=1))
     grid_width = max(r.shape[1] for r in rows)
     grid = np.concatenate([np.pad(r, ((0, 4), (0, grid_width - r.shape[1]), (0, 0))) for r in rows], axis=0)
     cv2.imwrite(path, cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])

@@ -156,7 +156,7 @@ def test_presets(tmp_path, monkeypatch):
     assert DayToNight.preset("paper", bank=blob_bank()).bpg.lighting == "paper"
     assert DayToNight.preset("physical", bank=blob_bank()).bpg.lighting == "physical"
     night = DayToNight.preset("night", bank=blob_bank())
-    assert (night.bpg_probability, night.ing_probability) == (1.0, 1.0) and night.bpg.darken_range[1] <= 0.25
+    assert (night.bpg_probability, night.ing_probability) == (1.0, 1.0) and night.night is not None  # the exposure sets s_d
     with pytest.raises(ValueError, match="name: expected one of"):
         DayToNight.preset("dusk")
 
