@@ -35,15 +35,14 @@ def test_exposure_splits_light_and_gain():
     assert ratio[2] == 64 and level[2] == pytest.approx(1e-7 * 64 * 64)  # out of headroom: darker
 
 
-def test_ambient_multiplier_colour_and_sky():
-    gamma = torch.tensor([2.2, 2.2])
-    sky = torch.zeros(2, 1, 4, 5, dtype=torch.bool)
-    sky[:, :, :2] = True
-    m = fn.ambient_multiplier(torch.tensor([2000.0, 6000.0]), gamma, sky, torch.tensor([0.25, 0.25]))
-    assert m.shape == (2, 3, 4, 5) and float(m.max()) <= 1 and float(m.min()) > 0
-    assert m[0, 0, 3, 0] > m[0, 2, 3, 0]  # sodium: red over blue
-    assert m[1, 2, 3, 0] > m[0, 2, 3, 0]  # a cooler source is bluer
-    assert torch.allclose(m[:, :, 0, 0], m[:, :, 3, 0] * 0.25 ** (1 / 2.2))  # the sky's factor in Eq. 4's linear space
+def test_ambient_multiplier_colour():
+    m = fn.ambient_multiplier(torch.tensor([2000.0, 6000.0]), torch.tensor([2.2, 2.2]))
+    assert m.shape == (2, 3, 1, 1) and float(m.max()) == pytest.approx(1.0) and float(m.min()) > 0
+    assert m[0, 0] > m[0, 2]  # sodium: red over blue
+    assert m[1, 2] > m[0, 2]  # a cooler source is bluer
+    rgb, luminance = fn.ambient_colour(torch.tensor([2000.0, 6000.0]))
+    assert torch.allclose(m[:, :, 0, 0] ** 2.2, rgb, rtol=1e-5)  # Eq. 4's linear space
+    assert torch.all(luminance > 0) and torch.all(luminance <= 1)
 
 
 def test_prior_depth_ground_then_backdrop():
@@ -89,6 +88,8 @@ def test_sky_mask_darkens_only_the_sky():
         DayToNight.preset("physical", seed=0)(image, sky=sky)
     with pytest.raises(TypeError, match="sky"):
         pipeline(image, key=(0, 0), sky=sky.float())
+    with pytest.raises(ValueError, match="sky"):
+        pipeline(image, key=(0, 0), sky=sky, flat_ground=True)
 
 
 def test_depth_estimator_stands_in_for_depth():

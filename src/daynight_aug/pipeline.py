@@ -14,6 +14,7 @@ Seeding scheme (see ``docs/pipeline.md``):
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 
 import torch
@@ -33,7 +34,7 @@ PRESETS = ("paper", "physical", "night", "bpg_only", "ing_only", "P", "N", "TL",
 LIGHT_PRESETS = PRESETS[:4]  # the presets that place light sources (the others are noise only)
 # preset("night"): the ambient light and the camera's exposure are NightExposure's
 # (functional.night); s_d is then set from them per sample, so its drawn range does not matter.
-# Sky and far background (a sky= mask, invalid depth or beyond 60 m) are darker still: no lamp
+# Sky and far background (a sky= mask, depth +inf or beyond 60 m) are darker still: no lamp
 # lights them. Pixels without depth are not sky: they are lit as the geometric prior says.
 NIGHT_BACKGROUND = (0.2, 0.5)
 # Auto-exposure target, mean linear luminance (encoded ~0.07-0.12): where the lights would
@@ -130,7 +131,7 @@ class DayToNight:
 
     Depth for the re-rendering (``depth``, ``intrinsics``, ``camera_height``, ``flat_ground``)
     is passed through to BrightnessPeak; ``sky`` ``(B, 1, H, W)`` bool marks the sky for a
-    night exposure (it gets ``background_darken``). In training, compensate only the depth network's input,
+    night exposure: its depth becomes +inf, so it gets ``background_darken`` and no reflection. In training, compensate only the depth network's input,
     never the pose network's or the loss images (paper Sec. 3.1).
     """
 
@@ -304,6 +305,20 @@ class DayToNight:
         return out[0] if was_unbatched else out
 
     def _scene_aux(self, batched: torch.Tensor, params, aux: dict) -> dict:
+        """``aux`` with depth where none is given (:meth:`_depth_aux`) and the ``sky`` mask, if
+        any, made infinitely far in it (it then gets the background factor and no reflection)."""
+        sky = _sky_mask(aux.get("sky"), batched)
+        aux = self._depth_aux(batched, params, {k: v for k, v in aux.items() if k != "sky"})
+        if sky is None:
+            return aux
+        if self.night is None:
+            raise ValueError("sky: a sky mask is used by a night exposure (DayToNight(night=...), preset('night')), this pipeline has none")
+        depth = aux.get("depth")
+        if not isinstance(depth, torch.Tensor) or depth.numel() != sky.numel():
+            raise ValueError(f"sky: expected depth of the image's size to mark the sky in (given, estimated or the prior's; not flat_ground), got {type(depth).__name__}")
+        return {**aux, "depth": torch.where(sky.to(depth.device), torch.full((), math.inf, dtype=depth.dtype, device=depth.device), depth.reshape(sky.shape))}
+
+    def _depth_aux(self, batched: torch.Tensor, params, aux: dict) -> dict:
         """``aux`` with depth where none is given: the ``depth_estimator``'s, else (with a night
         exposure) the geometric prior's (metric, so ``camera_height`` becomes None)."""
         if aux.get("depth") is not None or aux.get("flat_ground", False) is True:
@@ -323,14 +338,8 @@ class DayToNight:
         self.check_params(params)
         if params.batch_size != batched.shape[0]:
             raise ValueError(f"params: expected a record of {batched.shape[0]} samples, got {params.batch_size}")
-        sky = aux.get("sky")
-        aux = {k: v for k, v in aux.items() if k != "sky"}
         if params.night is not None:
-            aux["ambient"] = night_fn.ambient_multiplier(
-                params.night.ambient_cct.to(batched.device), params.bpg.gamma.to(batched.device), _sky_mask(sky, batched), params.bpg.background_darken,
-            )
-        elif sky is not None:
-            raise ValueError("sky: a sky mask is used by a night exposure (DayToNight(night=...), preset('night')), this pipeline has none")
+            aux = {**aux, "ambient": night_fn.ambient_multiplier(params.night.ambient_cct.to(batched.device), params.bpg.gamma.to(batched.device))}
         out = batched
         for fired, stage, stage_params, stage_aux in (
             (params.bpg_fired, self.bpg, params.bpg, aux),
@@ -365,7 +374,7 @@ class DayToNight:
         else:
             params = self.sample_params(b, generator)
         aux = self._scene_aux(batched, params, aux)
-        params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **{k: v for k, v in aux.items() if k != "sky"}))
+        params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
         if params.night is not None:
             darken, ratio, level = self.night.expose(batched, params.night, params.bpg.gamma, params.bpg.exposure_target)
             bpg = params.bpg

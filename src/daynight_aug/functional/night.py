@@ -84,16 +84,12 @@ def ambient_colour(cct: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return rgb, (rgb * torch.tensor(LUMA, dtype=rgb.dtype)).sum(-1)
 
 
-def ambient_multiplier(cct, gamma, sky=None, sky_factor=None) -> torch.Tensor:
-    """Per-channel factor on the sRGB-like day image whose Eq. 4 linearisation is the ambient's
-    colour: ``(rgb(T) [x sky_factor on sky]) ** (1 / g_f)``, ``(B, 3, 1, 1)``, or ``(B, 3, H, W)``
-    with a ``sky`` mask ``(B, 1, H, W)`` bool and its factor ``(B,)`` in (0, 1]. Every value is
-    in (0, 1], so the product with an image in [0, 1] stays in [0, 1]."""
+def ambient_multiplier(cct, gamma) -> torch.Tensor:
+    """Per-channel factor ``(B, 3, 1, 1)`` on the sRGB-like day image whose Eq. 4 linearisation
+    is the ambient's colour: ``rgb(T) ** (1 / g_f)`` for ``cct`` and ``gamma`` ``(B,)``. Every
+    value is in (0, 1], so the product with an image in [0, 1] stays in [0, 1]."""
     rgb, _ = ambient_colour(cct)
-    linear = rgb.reshape(-1, 3, 1, 1)
-    if sky is not None:
-        linear = torch.where(sky.to(linear.device), linear * sky_factor.to(linear).reshape(-1, 1, 1, 1), linear)
-    return safe_pow(linear, 1.0 / gamma.to(linear).reshape(-1, 1, 1, 1))
+    return safe_pow(rgb.reshape(-1, 3, 1, 1), 1.0 / gamma.to(rgb).reshape(-1, 1, 1, 1))
 
 
 def backdrop_depth(ground_depth: torch.Tensor, distance) -> torch.Tensor:
