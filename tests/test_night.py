@@ -103,7 +103,7 @@ def test_depth_estimator_stands_in_for_depth():
     with_estimator = DayToNight.preset("night", seed=0, depth_estimator=estimator)
     out = with_estimator(image, key=(0, 0), camera_height=None)
     assert calls == [(1, 3, 30, 40)]
-    from daynight_aug.transforms.brightness_peak import default_intrinsics
+    from daynight_aug.functional.camera import default_intrinsics
 
     given = DayToNight.preset("night", seed=0)(image, key=(0, 0), depth=estimator(image[None]), intrinsics=default_intrinsics(30, 40), camera_height=None)
     assert torch.equal(out, given)

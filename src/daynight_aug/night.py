@@ -12,7 +12,7 @@ from ._checks import POSITIVE, check_number
 from .functional import night as fn
 from .params import Params
 from .sampling import check_range, uniform
-from .transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from .functional.camera import DEFAULT_CAMERA_HEIGHT, default_intrinsics, flat_ground_depth
 
 _SOURCE_PROBS = torch.tensor([p for p, _, _ in fn.AMBIENT_SOURCES])
 _SOURCE_PROBS = _SOURCE_PROBS / _SOURCE_PROBS.sum()
@@ -92,13 +92,14 @@ class NightExposure:
 
     def prior_depth(self, image: torch.Tensor, night: NightParams, intrinsics, camera_height) -> tuple[torch.Tensor, torch.Tensor]:
         """Metric depth ``(B, 1, H, W)`` and intrinsics ``(B, 3, 3)`` of the geometric prior: a
-        level ground ``camera_height`` metres below the camera, horizon through the principal
-        point, in front of the backdrop (:func:`~daynight_aug.functional.night.backdrop_depth`).
-        Without ``intrinsics``, KITTI's camera resized to the image."""
+        level ground ``camera_height`` metres below the camera (None: KITTI's 1.65), horizon
+        through the principal point, in front of the backdrop
+        (:func:`~daynight_aug.functional.night.backdrop_depth`). Without ``intrinsics``, KITTI's
+        camera resized to the image."""
         b, _, h, w = image.shape
         k = default_intrinsics(h, w, b, image.device) if intrinsics is None else intrinsics
         k = (k.expand(b, 3, 3) if k.ndim == 2 else k).to(image)
-        ground = flat_ground_depth(k, 1.65 if camera_height is None else camera_height, b, (h, w)).to(image)
+        ground = flat_ground_depth(k, DEFAULT_CAMERA_HEIGHT if camera_height is None else camera_height, b, (h, w)).to(image)
         return fn.backdrop_depth(ground, night.backdrop_distance), k
 
     def config(self) -> dict:

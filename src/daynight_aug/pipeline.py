@@ -26,7 +26,7 @@ from .params import Params
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .functional import night as night_fn
 from .transforms.base import batch_size_of
-from .transforms.brightness_peak import default_intrinsics
+from .functional.camera import DEFAULT_CAMERA_HEIGHT, default_intrinsics
 
 _MASK64 = (1 << 64) - 1
 KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
@@ -301,6 +301,7 @@ class DayToNight:
         The record is validated first (:meth:`check_params`).
         """
         batched, was_unbatched = check_image(image)
+        self.bpg.check_apply_aux(aux)
         out = self._apply_validated(batched, params, self._scene_aux(batched, params, aux))
         return out[0] if was_unbatched else out
 
@@ -329,7 +330,7 @@ class DayToNight:
                 intrinsics = default_intrinsics(*batched.shape[-2:], batched.shape[0], batched.device)
             return {**aux, "depth": _estimated_depth(self.depth_estimator, batched), "intrinsics": intrinsics}
         if isinstance(params, DayToNightParams) and params.night is not None and self.night is not None:
-            depth, intrinsics = self.night.prior_depth(batched, params.night, aux.get("intrinsics"), aux.get("camera_height", 1.65))
+            depth, intrinsics = self.night.prior_depth(batched, params.night, aux.get("intrinsics"), aux.get("camera_height", DEFAULT_CAMERA_HEIGHT))
             return {**aux, "depth": depth, "intrinsics": intrinsics, "camera_height": None}
         return aux
 
@@ -360,10 +361,11 @@ class DayToNight:
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
 
-        ``aux`` (depth, intrinsics, camera_height, flat_ground) goes to BrightnessPeak; with depth,
-        the returned record holds the resolved metric scale and light positions. ``sky``: see
-        the class. With a night exposure, the record holds the exposure's ``bpg.darken`` and
-        ``ing.ratio``.
+        ``aux`` (depth, intrinsics, camera_height, flat_ground, avoid) goes to BrightnessPeak; with
+        depth, the returned record holds the resolved metric scale and light positions, with
+        ``avoid`` the light centres moved off the objects (:meth:`BrightnessPeak.resolve`).
+        ``sky``: see the class. With a night exposure, the record holds the exposure's
+        ``bpg.darken``, ``bpg.light_intensity`` and ``ing.ratio``.
         """
         batched, was_unbatched = check_image(image)
         b = batched.shape[0]
@@ -383,7 +385,7 @@ class DayToNight:
                 params, bpg=dataclasses.replace(bpg, darken=darken.to(bpg.darken.device), light_intensity=intensity),
                 ing=dataclasses.replace(params.ing, ratio=ratio.to(params.ing.ratio.device)),
             )
-        out = self._apply_validated(batched, params, aux)
+        out = self._apply_validated(batched, params, self.bpg.apply_aux(aux))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 

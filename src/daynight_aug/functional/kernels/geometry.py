@@ -1,14 +1,14 @@
 """The ground fit's subsampled exact normals, masked medians and plane refinement (numba).
 
-:func:`stencil_normals` is ``geometry._sampled_normals`` for float32 depth: at every ``step``-th
+:func:`stencil_normals` is ``ground._sampled_normals`` for float32 depth: at every ``step``-th
 row and column (from ``(step - 1) // 2``) the exact normal of the full-resolution map, from the
 pixel and its four immediate neighbours (central differences, one-sided next to invalid pixels
 and at the borders, oriented toward the camera), with the torch path's operations in its order.
-:func:`masked_median_` is ``geometry._masked_median`` (``torch.nanmedian``'s lower median) by
+:func:`masked_median_` is ``ground._masked_median`` (``torch.nanmedian``'s lower median) by
 selection over the masked values of each row: the same element, 2-3x faster.
-:func:`fit_ground` is the rest of ``geometry.ground_plane``'s fit in one call: the sampled
+:func:`fit_ground` is the rest of ``ground.ground_plane``'s fit in one call: the sampled
 points, the candidates, the robust start by those medians, and :func:`refine_plane_`
-(``geometry._refine_plane``: inliers, least-squares plane, three times, then the median height)
+(``ground._refine_plane``: inliers, least-squares plane, three times, then the median height)
 in one pass per refinement; float64, agreeing with the torch path to rounding (its sums, norms
 and the 3x3 solve round differently).
 """
@@ -18,9 +18,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
-from . import jit, run
+from . import jit
 
 
 @jit(error_model="numpy")
@@ -85,23 +84,6 @@ def stencil_normals_(depth, k, step, normals, valid):
                 out_y[j] = sign * n1 / norm if ok else zero
                 out_z[j] = sign * n2 / norm if ok else zero
                 out_valid[j] = ok
-
-
-def pinhole_entries(intrinsics: torch.Tensor) -> np.ndarray:
-    """``(B, 5)`` float32 ``(fx, skew, cx, fy, cy)`` of upper-triangular ``(B, 3, 3)`` matrices."""
-    k = intrinsics.float()
-    return torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).contiguous().numpy()
-
-
-def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
-    """:func:`stencil_normals_` on CPU float32 ``depth`` (B, 1, H, W) and ``k`` (B, 3, 3):
-    ``(normals (B, 3, R, C), valid (B, 1, R, C))``, or None if the kernel failed."""
-    b, _, h, w = depth.shape
-    rows, cols = -(-(h - (step - 1) // 2) // step), -(-(w - (step - 1) // 2) // step)
-    normals = torch.empty(b, 3, rows, cols)
-    valid = torch.empty(b, 1, rows, cols, dtype=torch.bool)
-    done = run(stencil_normals_, depth[:, 0].contiguous().numpy(), pinhole_entries(k), step, normals.numpy(), valid[:, 0].numpy())
-    return (normals, valid) if done else None
 
 
 @jit
@@ -227,14 +209,14 @@ def refine_plane_(points, normals, usable, start_n, start_h, cos_max, tolerances
 def fit_ground_(
     depth, k, step, allowed, normals, has_normal, cos_max, tolerances, final, out_n, out_estimate, out_count, out_candidates,
 ):
-    """``geometry.ground_plane``'s fit from its sampled normals on: per sample, the points and
+    """``ground.ground_plane``'s fit from its sampled normals on: per sample, the points and
     masks of the sampled pixels, the candidates, the robust start (component-wise median normal,
     median height) and :func:`refine_plane_`.
 
     ``depth`` (B, H, W) float32 or float64; ``k`` (B, 5) float64 ``(fx, skew, cx, fy, cy)``; ``allowed``
     and ``has_normal`` (B, R, C) bool, ``normals`` (B, 3, R, C) at the pixels ``(o + i step,
     o + j step)``, ``o = (step - 1) // 2``. Points ``d K^-1 [u, v, 1]`` in float64 with
-    ``geometry._grid_points``' arithmetic. Writes ``out_n`` (B, 3), ``out_estimate`` (B,),
+    ``ground._grid_points``' arithmetic. Writes ``out_n`` (B, 3), ``out_estimate`` (B,),
     ``out_count`` and ``out_candidates`` (B,) int64."""
     batch, rows, cols = allowed.shape
     m = rows * cols
@@ -280,22 +262,3 @@ def fit_ground_(
     masked_median_(heights, candidates, start_h)
     out_h = np.empty(batch)  # the refined plane's height: not needed by the caller
     refine_plane_(points, nrm, usable, start_n, start_h, cos_max, tolerances, final, out_n, out_h, out_estimate, out_count)
-
-
-def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float, tolerances, final: float):
-    """:func:`fit_ground_` on CPU tensors: ``depth`` (B, 1, H, W), ``k`` (B, 3, 3),
-    ``allowed`` (B, 1, R, C) bool or a 0-dim True, ``normals`` (B, 3, R, C) and ``has_normal``
-    (B, 1, R, C). Returns ``(n (B, 3), estimate (B,), inlier count (B,), candidate count (B,))``
-    (float64, int64), or None if the kernel failed."""
-    b, _, rows, cols = normals.shape
-    entries = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).double().contiguous().numpy()
-    allowed, has_normal = allowed.expand(b, 1, rows, cols), has_normal.expand(b, 1, rows, cols)
-    out_n, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
-    out_count, out_candidates = torch.empty(b, dtype=torch.int64), torch.empty(b, dtype=torch.int64)
-    done = run(
-        fit_ground_, depth[:, 0].contiguous().numpy(), entries, int(step), allowed[:, 0].contiguous().numpy(),
-        normals.contiguous().numpy(), has_normal[:, 0].contiguous().numpy(), float(cos_max),
-        np.asarray(tolerances, np.float64), float(final),
-        out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
-    )
-    return (out_n, out_estimate, out_count, out_candidates) if done else None
