@@ -26,10 +26,13 @@ size ``B`` (their leading dimension).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from typing import ClassVar
 
 import torch
+
+from ._checks import FINITE, Interval, check_values
 
 RECORD_FORMAT = 4
 _META_KEYS = ("format", "dtypes")
@@ -37,6 +40,67 @@ _DTYPES = {str(d).removeprefix("torch."): d for d in (
     torch.float16, torch.bfloat16, torch.float32, torch.float64,
     torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64, torch.bool,
 )}
+
+
+@dataclasses.dataclass(frozen=True)
+class Column:
+    """What a record field holds: its ``kind`` (``"float"``: a floating-point tensor, ``"int"``:
+    int64, ``"bool"``), its ``shape`` in symbols (``"B"`` the batch size, other letters bound by
+    the first field that uses them, numbers as they are), the interval ``within`` its values lie,
+    a one-line ``doc`` and its ``unit``."""
+
+    doc: str
+    kind: str = "float"
+    shape: tuple = ("B",)
+    within: Interval = FINITE
+    unit: str = ""
+
+
+def column(doc: str, kind: str = "float", shape: tuple = ("B",), within: Interval = FINITE, unit: str = ""):
+    """A record field described by a :class:`Column` (used by :func:`check_record`)."""
+    return dataclasses.field(metadata={"column": Column(doc, kind, tuple(shape), within, unit)})
+
+
+_KINDS = {
+    "float": ("a floating-point tensor", lambda t: t.is_floating_point()),
+    "int": ("an int64 tensor", lambda t: t.dtype == torch.int64),
+    "bool": ("a bool tensor", lambda t: t.dtype == torch.bool),
+}
+
+
+def check_record(params, name: str, columns: Mapping[str, Column] | None = None, within: Mapping[str, Interval] | None = None) -> None:
+    """Raise ``ValueError`` naming ``name.field`` unless every described field of ``params`` has
+    its column's kind, shape and values.
+
+    ``columns`` (default: the record class's field metadata) describes the fields; ``within``
+    replaces the intervals of some (bounds only the transform knows, such as its bank's size).
+    Dtypes and shapes are checked before any value, so no kernel ever sees a malformed record.
+    """
+    columns = record_columns(type(params)) if columns is None else columns
+    sizes, bound_by = {"B": params.batch_size}, {"B": "the batch size"}
+    for field, col in columns.items():
+        values = getattr(params, field)
+        expected, holds = _KINDS[col.kind]
+        if not holds(values):
+            raise ValueError(f"{name}.{field}: expected {expected}, got {values.dtype}")
+        wanted = tuple(sizes.get(s, n) if isinstance(s, str) else s for s, n in zip(col.shape, values.shape))
+        if values.ndim != len(col.shape) or wanted != tuple(values.shape):
+            known = ", ".join(f"{s} = {sizes[s]} ({bound_by[s]})" for s in col.shape if s in sizes)
+            raise ValueError(
+                f"{name}.{field}: expected shape ({', '.join(map(str, col.shape))}){' with ' + known if known else ''}, "
+                f"got {tuple(values.shape)}"
+            )
+        for s, n in zip(col.shape, values.shape):
+            if isinstance(s, str) and s not in sizes:
+                sizes[s], bound_by[s] = n, f"as {name}.{field}"
+    within = within or {}
+    check_values({f"{name}.{field}": (getattr(params, field), within.get(field, col.within)) for field, col in columns.items()})
+
+
+@functools.cache
+def record_columns(record_type: type) -> dict[str, Column]:
+    """The described fields of a record class, by name, in field order."""
+    return {f.name: f.metadata["column"] for f in dataclasses.fields(record_type) if "column" in f.metadata}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +118,8 @@ class Params:
         sizes = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if not isinstance(value, (torch.Tensor, Params)) and not (value is None and f.default is None):
+                raise TypeError(f"{type(self).__name__}.{f.name}: expected a torch.Tensor{' or a record' if f.name in self.nested else ''}, got {type(value).__name__}")
             if isinstance(value, torch.Tensor):
                 if value.ndim == 0:
                     raise ValueError(f"{type(self).__name__}.{f.name}: expected a leading batch dimension, got a 0-dim tensor")
@@ -117,7 +183,15 @@ class Params:
                 kwargs[field_name] = nested.from_dict(value, where)
             else:
                 kwargs[field_name] = _tensor_from_list(value, dtypes.get(field_name), where)
-        return cls(**kwargs)
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as error:  # a record's own check: name it as the caller does
+            text = str(error)
+            if text.startswith(cls.__name__):
+                text = name + text[len(cls.__name__):]
+            elif text.split(":")[0] in fields:
+                text = f"{name}.{text}"
+            raise type(error)(text) from None
 
     @property
     def batch_size(self) -> int:

@@ -14,15 +14,15 @@ Seeding scheme (see ``docs/pipeline.md``):
 from __future__ import annotations
 
 import dataclasses
-import numbers
 
 import torch
 
-from ._checks import check_image, check_int, check_probability
+from ._checks import check_image, check_int
 from ._rng import check_seed, generator_from_state, generator_state
-from .params import Params
+from .params import Params, check_record, column
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
-from .transforms.base import batch_size_of
+from .transforms.base import Probability, RandomStages, batch_size_of
+from .transforms.settings import DayToNightConfig
 
 _MASK64 = (1 << 64) - 1
 KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
@@ -68,15 +68,15 @@ class DayToNightParams(Params):
     ``bpg`` and ``ing`` hold parameters for every sample; they are used where the stage fired.
     """
 
-    bpg_fired: torch.Tensor
-    ing_fired: torch.Tensor
+    bpg_fired: torch.Tensor = column("BrightnessPeak fired for the sample", "bool")
+    ing_fired: torch.Tensor = column("ImagingNoise fired for the sample", "bool")
     bpg: BrightnessPeakParams
     ing: ImagingNoiseParams
 
     nested = {"bpg": BrightnessPeakParams, "ing": ImagingNoiseParams}
 
 
-class DayToNight:
+class DayToNight(RandomStages):
     """BrightnessPeak then ImagingNoise, each applied with its own probability (paper: 0.5 each,
     independent), on sRGB-encoded ``(3, H, W)`` or ``(B, 3, H, W)`` float tensors in [0, 1].
 
@@ -99,32 +99,24 @@ class DayToNight:
     never the pose network's or the loss images (paper Sec. 3.1).
     """
 
+    stages = (("bpg", "bpg_probability"), ("ing", "ing_probability"))
+    bpg_probability = Probability()
+    ing_probability = Probability()
+
     def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
+        settings = DayToNightConfig(bpg_probability=bpg_probability, ing_probability=ing_probability)
         self.bpg = BrightnessPeak() if bpg is None else _stage(bpg, BrightnessPeak, "bpg")
         self.ing = ImagingNoise() if ing is None else _stage(ing, ImagingNoise, "ing")
-        self.bpg_probability = bpg_probability
-        self.ing_probability = ing_probability
+        self.bpg_probability, self.ing_probability = settings.bpg_probability, settings.ing_probability
         self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else check_seed(seed)
         self._generator = torch.Generator().manual_seed(self.seed)
         self._worker_id = None
 
     @property
-    def bpg_probability(self) -> float:
-        """Probability that BrightnessPeak fires for a sample; set it to any real number in [0, 1]."""
-        return self._bpg_probability
-
-    @bpg_probability.setter
-    def bpg_probability(self, value) -> None:
-        self._bpg_probability = check_probability(value, "bpg_probability")
-
-    @property
-    def ing_probability(self) -> float:
-        """Probability that ImagingNoise fires for a sample; set it to any real number in [0, 1]."""
-        return self._ing_probability
-
-    @ing_probability.setter
-    def ing_probability(self, value) -> None:
-        self._ing_probability = check_probability(value, "ing_probability")
+    def settings(self) -> DayToNightConfig:
+        """The firing probabilities as they are now (they may be changed during training,
+        e.g. with :func:`ramp_probability`; each assignment is checked)."""
+        return DayToNightConfig(bpg_probability=self.bpg_probability, ing_probability=self.ing_probability)
 
     @classmethod
     def preset(cls, name: str, seed=None, bank=None) -> DayToNight:
@@ -216,9 +208,8 @@ class DayToNight:
         """Draw a record for ``B`` samples from one generator (fired flags first, then BPG, ING)."""
         b = batch_size_of(batch_shape)
         g = self._own_generator() if generator is None else generator
-        bpg_fired = torch.rand(b, generator=g) < self.bpg_probability
-        ing_fired = torch.rand(b, generator=g) < self.ing_probability
-        return DayToNightParams(bpg_fired, ing_fired, self.bpg.sample_params(b, g), self.ing.sample_params(b, g))
+        fired = self.sample_fired(b, g)
+        return DayToNightParams(**fired, bpg=self.bpg.sample_params(b, g), ing=self.ing.sample_params(b, g))
 
     def sample_params_for_keys(self, key) -> DayToNightParams:
         """One record per key, each drawn from its own keyed generator, concatenated."""
@@ -230,42 +221,29 @@ class DayToNight:
         if not isinstance(params, DayToNightParams):
             hint = " (DayToNightParams.from_dict reads a to_dict() record)" if isinstance(params, dict) else ""
             raise TypeError(f"{name}: expected a DayToNightParams record, got {type(params).__name__}{hint}")
-        for field in ("bpg_fired", "ing_fired"):
-            if getattr(params, field).dtype != torch.bool:
-                raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
+        check_record(params, name)
         self.bpg.check_params(params.bpg, f"{name}.bpg")
         self.ing.check_params(params.ing, f"{name}.ing")
 
     def apply(self, image: torch.Tensor, params: DayToNightParams, **aux) -> torch.Tensor:
         """Deterministic given ``params``; stages run only on the samples where they fired.
 
-        The record is validated first (:meth:`check_params`).
+        The record is validated first (:meth:`check_params`); a BrightnessPeak record sampled
+        but not resolved is resolved from ``aux`` (as :meth:`BrightnessPeak.apply` does).
+        Never returns the input's storage.
         """
         batched, was_unbatched = check_image(image)
-        out = self._apply_validated(batched, params, aux)
+        self._check_record(params, batched)
+        if self.bpg.needs_resolving(params.bpg, **aux):
+            params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
+        out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
         return out[0] if was_unbatched else out
 
-    def _apply_validated(self, batched: torch.Tensor, params: DayToNightParams, aux: dict) -> torch.Tensor:
-        """:meth:`apply` on an image checked by ``check_image``; checks the record."""
+    def _check_record(self, params: DayToNightParams, batched: torch.Tensor) -> None:
+        """:meth:`check_params`, and one record sample per image of ``batched``."""
         self.check_params(params)
         if params.batch_size != batched.shape[0]:
             raise ValueError(f"params: expected a record of {batched.shape[0]} samples, got {params.batch_size}")
-        out = batched
-        for fired, stage, stage_params, stage_aux in (
-            (params.bpg_fired, self.bpg, params.bpg, aux),
-            (params.ing_fired, self.ing, params.ing, {}),
-        ):
-            index = torch.nonzero(fired).squeeze(1)
-            if index.numel() == 0:
-                continue
-            if index.numel() == out.shape[0]:  # every sample: no copies in and out
-                out = stage._apply_validated(out, stage_params, **stage_aux)
-                continue
-            sub_aux = {k: _select(v, index, batched.shape[0]) for k, v in stage_aux.items()}
-            sub = out.index_select(0, index.to(out.device))
-            done = stage._apply_validated(sub, stage_params.select(index), **sub_aux)
-            out = out.index_copy(0, index.to(out.device), done)
-        return out
 
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
@@ -282,7 +260,8 @@ class DayToNight:
         else:
             params = self.sample_params(b, generator)
         params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
-        out = self._apply_validated(batched, params, aux)
+        self._check_record(params, batched)
+        out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
@@ -290,13 +269,7 @@ class DayToNight:
 
     def to_dict(self) -> dict:
         """JSON-safe configuration (the light-source bank by its description)."""
-        return {
-            "seed": self.seed,
-            "bpg_probability": self.bpg_probability,
-            "ing_probability": self.ing_probability,
-            "bpg": self.bpg.config(),
-            "ing": self.ing.config(),
-        }
+        return {"seed": self.seed, **self.settings.to_dict(), "bpg": self.bpg.config(), "ing": self.ing.config()}
 
     @classmethod
     def from_dict(cls, data: dict) -> DayToNight:
@@ -351,15 +324,3 @@ def _keys(key) -> list[tuple[int, int]]:
             raise ValueError(f"key: expected (epoch, index) or a (B, 2) tensor of keys, got {shape!r}")
         keys.append(tuple(check_int(part, f"key[{b}][{j}]", 0, KEY_MAX) for j, part in enumerate(row)))
     return keys
-
-
-def _select(value, index: torch.Tensor, batch: int):
-    """Rows ``index`` of a per-sample auxiliary input ((B, ...) depth, (B, 3, 3) intrinsics, B
-    heights as a tensor or a sequence of numbers); anything else (a shared (3, 3) matrix, a
-    scalar height, a flag) passes unchanged, for the stage to check."""
-    if isinstance(value, (list, tuple)) and len(value) == batch and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value):
-        value = torch.tensor(value, dtype=torch.float64)
-    shared_matrix = isinstance(value, torch.Tensor) and value.shape == (3, 3)
-    if isinstance(value, torch.Tensor) and value.ndim >= 1 and value.shape[0] == batch and not shared_matrix:
-        return value.index_select(0, index.to(value.device))
-    return value

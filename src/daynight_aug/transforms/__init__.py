@@ -1,7 +1,11 @@
-"""Batched random transforms: ``sample_params`` + deterministic ``apply``."""
+"""Batched random transforms: declared settings, a sampler, and a deterministic ``apply``."""
 
 from .base import RandomTransform
 from .brightness_peak import BrightnessPeak, BrightnessPeakParams
 from .imaging_noise import ImagingNoise, ImagingNoiseParams
+from .settings import BrightnessPeakConfig, DayToNightConfig, ImagingNoiseConfig
 
-__all__ = ["BrightnessPeak", "BrightnessPeakParams", "ImagingNoise", "ImagingNoiseParams", "RandomTransform"]
+__all__ = [
+    "BrightnessPeak", "BrightnessPeakConfig", "BrightnessPeakParams", "DayToNightConfig", "ImagingNoise",
+    "ImagingNoiseConfig", "ImagingNoiseParams", "RandomTransform",
+]

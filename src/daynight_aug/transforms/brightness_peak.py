@@ -3,104 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
+from .._checks import POSITIVE, Interval, check_bank, check_bool, check_parameter, check_tensor, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
 from ..functional import geometry, kernels, shading
 from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
-from ..optics.light_source import LIGHT_TYPES
-from ..params import Params
-from ..sampling import check_range, log_uniform
-from ..sampling import uniform as draw_uniform
-from .base import RandomTransform, batch_size_of
-
-_FRACTION = Interval(0.0, 1.0, open_low=True)  # (0, 1]: a darkening factor, a target mean luminance
-
-COLOUR_MODES = ("image", "cct")
-LIGHTING_MODELS = ("physical", "paper")
-PLACEMENTS = ("height", "paper")
-# Blinn-Phong exponent of the physical model's specular lobe (a soft sheen of paint or asphalt).
-PHYSICAL_SHININESS = 16.0
-# The light-source blur sigma is given in pixels of a 512 px light source (Flare7K-like scale).
-BLUR_REFERENCE_SIZE = 512
-
-
-@dataclasses.dataclass(frozen=True)
-class BrightnessPeakParams(Params):
-    """Per-sample BPG parameters. Per-image fields ``(B,)``; per-light fields ``(B, N)`` padded
-    to the batch's largest light count ``N`` with ``light_mask`` False.
-
-    Attributes
-    ----------
-    scale : ``s_F``, light-source size as a fraction of the image's long side.
-    intensity : ``F``; the light count is ``N_F = max(round(F / s_F), 1)``.
-    darken : ``s_d``, the day image is multiplied by it before compositing.
-    gamma : ``g_f``, the compositing gamma of paper Eq. 4.
-    light_index : which bank image (one per image, placed at every light position, as the paper).
-    angle (rad), flip (bool), brightness, contrast, saturation, blur_sigma (px at 512 px):
-        the light-source augmentation of the paper's appendix.
-    tinted (bool), cct (K): the light source recoloured to that colour temperature when tinted.
-    light_xy : (B, N, 2) light centres ``p_i`` as fractions of (width, height), in [0, 1).
-    light_mask : (B, N) which of the N slots hold a light.
-    light_depth_fraction : (B, N) the placement draw of each light, in (0, 1]: its depth as a
-        fraction of the allowed range (``placement="paper"``), or its height within the
-        street-lamp or headlight height range (``placement="height"``); see ``resolve``.
-    light_intensity : (B, N) radiant intensity ``J`` of each light in white level x m^2
-        (``lighting="physical"``).
-    background_darken : (B,) extra factor on sky and far background (invalid depth or beyond
-        ``far_depth``), multiplying ``s_d`` there; 1 leaves them as the rest.
-    exposure_target : (B,) the auto-exposure's target mean linear luminance; 1 (the default)
-        never changes the exposure.
-
-    Filled in from the depth by ``resolve`` (0 until then, and when no depth is given; 0 rather
-    than NaN keeps the record strict JSON):
-
-    metric_scale : (B,) metres per depth unit (1 for metric depth).
-    scale_fallback : (B,) bool, True where up-to-scale depth showed no ground to make it metric:
-        that sample gets no reflections (never silently taken as metric).
-    light_position : (B, N, 3) light positions ``P_i`` in metres (camera frame).
-    """
-
-    scale: torch.Tensor
-    intensity: torch.Tensor
-    darken: torch.Tensor
-    gamma: torch.Tensor
-    light_index: torch.Tensor
-    angle: torch.Tensor
-    flip: torch.Tensor
-    brightness: torch.Tensor
-    contrast: torch.Tensor
-    saturation: torch.Tensor
-    blur_sigma: torch.Tensor
-    tinted: torch.Tensor
-    cct: torch.Tensor
-    light_xy: torch.Tensor
-    light_mask: torch.Tensor
-    light_depth_fraction: torch.Tensor
-    light_intensity: torch.Tensor
-    background_darken: torch.Tensor
-    exposure_target: torch.Tensor
-    metric_scale: torch.Tensor
-    scale_fallback: torch.Tensor
-    light_position: torch.Tensor
-
-    @property
-    def resolved(self) -> bool:
-        """Whether the depth-dependent fields are filled in (a metric scale is always > 0)."""
-        return bool((self.metric_scale > 0).all())
-
-    @property
-    def light_count(self) -> torch.Tensor:
-        """``N_F`` per image, ``(B,)`` int64."""
-        return self.light_mask.sum(1)
+from .base import RandomTransform
+from .records import BrightnessPeakParams
+from .samplers import BrightnessPeakSampler, light_counts  # noqa: F401  (light_counts: its old home)
+from .settings import BLUR_REFERENCE_SIZE, COLOUR_MODES, LIGHTING_MODELS, PHYSICAL_SHININESS, PLACEMENTS, BrightnessPeakConfig  # noqa: F401
 
 
 class BrightnessPeak(RandomTransform):
@@ -215,7 +132,14 @@ class BrightnessPeak(RandomTransform):
     KITTI-like intrinsics if none are given) so images without depth still get road reflections.
     Invalid depth (0, inf, NaN) gets no reflection. Without depth only the light sources are
     composited.
+
+    The settings are declared in :class:`~daynight_aug.transforms.settings.BrightnessPeakConfig`
+    (``self.settings``; each readable as an attribute), the draws made by
+    :class:`~daynight_aug.transforms.samplers.BrightnessPeakSampler` (``self.sampler``).
     """
+
+    config_type = BrightnessPeakConfig
+    params_type = BrightnessPeakParams
 
     def __init__(
         self,
@@ -253,162 +177,40 @@ class BrightnessPeak(RandomTransform):
         on_scale_failure: str = "skip",
         shading_scale: float = 0.5,
     ):
+        settings = {k: v for k, v in locals().items() if k not in ("self", "bank")}  # the arguments, by name
+        self.settings = BrightnessPeakConfig(**settings)
         if bank is not None:
             check_bank(bank)
-        light_resolution = check_int(light_resolution, "light_resolution", 8)
-        cct_probability = check_probability(cct_probability, "cct_probability")
-        if bank is None:
+        else:
             from ..flares import ProceduralBank
 
             bank = ProceduralBank()
         if len(bank) == 0:
             raise ValueError("bank: expected a light-source bank with at least one image, got an empty one")
         self.bank = bank
-        self.scale_range = check_range(scale_range, "scale_range")
-        self.intensity_range = check_range(intensity_range, "intensity_range")
-        self.darken_range = check_range(darken_range, "darken_range")
-        self.gamma_range = check_range(gamma_range, "gamma_range")
-        self.brightness_range = check_range(brightness_range, "brightness_range")
-        self.contrast_range = check_range(contrast_range, "contrast_range")
-        self.saturation_range = check_range(saturation_range, "saturation_range")
-        self.blur_range = check_range(blur_range, "blur_range")
-        if self.darken_range[1] > 1:
-            raise ValueError(f"darken_range: expected s_d <= 1 (a darkening), got {darken_range!r}")
-        check_choice(colour, COLOUR_MODES, "colour")
-        self.colour, self.cct_probability = colour, cct_probability
-        self.light_resolution = light_resolution
-        self.lighting = check_choice(lighting, LIGHTING_MODELS, "lighting")
-        physical = self.lighting == "physical"
-        self.placement = check_choice(self._lighting_defaults()["placement"] if placement is None else placement, PLACEMENTS, "placement")
-        self.depth_fraction_range = check_range(depth_fraction_range, "depth_fraction_range", positive=False)
-        if not (self.depth_fraction_range[0] >= 0 and 0 < self.depth_fraction_range[1] <= 1):
-            raise ValueError(f"depth_fraction_range: expected fractions in [0, 1] with max > 0, got {depth_fraction_range!r}")
-        self.street_lamp_height = check_range(street_lamp_height, "street_lamp_height")
-        self.headlight_height = check_range(headlight_height, "headlight_height")
-        self.max_light_depth = check_number(max_light_depth, "max_light_depth", POSITIVE)
-        self.min_light_depth = check_number(min_light_depth, "min_light_depth", POSITIVE)
-        self.light_intensity_range = check_range(light_intensity_range, "light_intensity_range")
-        self.min_light_distance = check_number(min_light_distance, "min_light_distance", POSITIVE)
-        self.specular_f0 = check_number(specular_f0, "specular_f0", UNIT)
-        self.rolloff = self._lighting_defaults()["rolloff"] if rolloff is None else check_bool(rolloff, "rolloff")
-        self.k_d, self.k_s = check_number(k_d, "k_d", NON_NEGATIVE), check_number(k_s, "k_s", NON_NEGATIVE)
-        self.shininess = check_number(self._lighting_defaults()["shininess"] if shininess is None else shininess, "shininess", NON_NEGATIVE)
-        self.normals = check_choice(normals, ("exact", "paper"), "normals")
-        self.reflection_gain = check_number(reflection_gain, "reflection_gain", NON_NEGATIVE)
-        self.background_darken_range = check_range(background_darken_range, "background_darken_range")
-        if self.background_darken_range[1] > 1:
-            raise ValueError(f"background_darken_range: expected factors in (0, 1], got {background_darken_range!r}")
-        self.far_depth = check_number(far_depth, "far_depth", POSITIVE)
-        self.exposure_target_range = check_range(exposure_target_range, "exposure_target_range")
-        if self.exposure_target_range[1] > 1:
-            raise ValueError(f"exposure_target_range: expected mean linear luminances in (0, 1], got {exposure_target_range!r}")
-        self.on_scale_failure = check_choice(on_scale_failure, ("skip", "raise"), "on_scale_failure")
-        self.shading_scale = check_number(shading_scale, "shading_scale", Interval(0.0, 1.0, open_low=True))
+        self.sampler = BrightnessPeakSampler(self.settings, len(bank))
         self._working: dict[tuple[int, str], torch.Tensor] = {}
-
-    def _lighting_defaults(self) -> dict:
-        """``placement``, ``rolloff`` and ``shininess`` when not given: they follow ``lighting``."""
-        physical = self.lighting == "physical"
-        return {
-            "placement": "height" if physical else "paper",
-            "rolloff": physical,
-            "shininess": PHYSICAL_SHININESS if physical else shading.SHININESS,
-        }
 
     def config(self) -> dict:
         """JSON-safe constructor arguments, the bank by its description (``bank.describe()``):
         ``BrightnessPeak(bank=flares.from_description(c.pop("bank")), **c)`` rebuilds it."""
-        ranges = (
-            "scale", "intensity", "darken", "gamma", "brightness", "contrast", "saturation", "blur",
-            "depth_fraction", "light_intensity", "background_darken", "exposure_target",
-        )
-        names = (
-            "colour", "cct_probability", "light_resolution", "lighting", "placement", "max_light_depth", "min_light_depth",
-            "min_light_distance", "specular_f0", "rolloff", "k_d", "k_s", "shininess", "normals",
-            "reflection_gain", "far_depth", "on_scale_failure", "shading_scale",
-        )
-        return {
-            "bank": self.bank.describe(),
-            **{f"{r}_range": list(getattr(self, f"{r}_range")) for r in ranges},
-            "street_lamp_height": list(self.street_lamp_height),
-            "headlight_height": list(self.headlight_height),
-            **{name: getattr(self, name) for name in names},
-        }
+        return {"bank": self.bank.describe(), **self.settings.to_dict()}
 
     @property
     def max_lights(self) -> int:
         """Largest possible ``N_F``: ``max(round(F_max / s_F_min), 1)``."""
-        return max(math.floor(self.intensity_range[1] / self.scale_range[0] + 0.5), 1)
+        return self.settings.max_lights
 
-    def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> BrightnessPeakParams:
-        """Draw per-image parameters (on CPU) in a fixed order from ``generator``."""
-        b = batch_size_of(batch_shape)
+    def record_bounds(self) -> dict:
+        """``light_index`` within the bank."""
+        return {"light_index": Interval(0, len(self.bank) - 1)}
 
-        def uniform(bounds, shape=(b,)):
-            return draw_uniform(bounds, shape, generator)
-
-        scale, intensity = log_uniform(self.scale_range, b, generator), log_uniform(self.intensity_range, b, generator)
-        count = light_counts(intensity, scale)
-        light_xy = uniform((0.0, 1.0), (b, self.max_lights, 2))
-        cct = _sample_cct(b, generator)
-        tinted = torch.rand(b, generator=generator) < self.cct_probability
-        placement_draw = 1.0 - uniform((0.0, 1.0), (b, self.max_lights))  # (0, 1]
-        light_intensity = log_uniform(self.light_intensity_range, (b, self.max_lights), generator)
-        background = uniform(self.background_darken_range)
-        exposure_target = uniform(self.exposure_target_range)
-        n = int(count.max())
-        mask = torch.from_numpy(np.arange(n) < count[:, None])
-        return BrightnessPeakParams(
-            scale=scale,
-            intensity=intensity,
-            darken=uniform(self.darken_range),
-            gamma=uniform(self.gamma_range),
-            light_index=torch.randint(len(self.bank), (b,), generator=generator),
-            angle=uniform((0.0, 2 * math.pi)),
-            flip=torch.rand(b, generator=generator) < 0.5,
-            brightness=uniform(self.brightness_range),
-            contrast=uniform(self.contrast_range),
-            saturation=uniform(self.saturation_range),
-            blur_sigma=uniform(self.blur_range),
-            tinted=tinted & (self.colour == "cct"),
-            cct=cct,
-            light_xy=light_xy[:, :n].contiguous(),
-            light_mask=mask,
-            light_depth_fraction=placement_draw[:, :n].contiguous(),
-            light_intensity=light_intensity[:, :n] * mask,
-            background_darken=background,
-            exposure_target=exposure_target,
-            metric_scale=torch.zeros(b),
-            scale_fallback=torch.zeros(b, dtype=torch.bool),
-            light_position=torch.zeros(b, n, 3),
-        )
-
-    def check_params(self, params: BrightnessPeakParams, name: str = "params") -> None:
-        """Raise ``TypeError``/``ValueError`` naming ``name.field`` for a record :meth:`apply`
-        cannot use (NaN, a negative blur, a light index outside the bank, inconsistent light
-        slots). Cheap: the fields are ``(B,)`` and ``(B, N)`` tensors, checked on the host on CPU
-        and asserted on the device elsewhere (:func:`~daynight_aug._checks.check_values`)."""
-        if not isinstance(params, BrightnessPeakParams):
-            raise TypeError(f"{name}: expected a BrightnessPeakParams record, got {type(params).__name__}")
-        b, mask = params.batch_size, params.light_mask
-        for field in ("flip", "tinted", "light_mask", "scale_fallback"):
-            if getattr(params, field).dtype != torch.bool:
-                raise ValueError(f"{name}.{field}: expected a bool tensor, got {getattr(params, field).dtype}")
-        n = mask.shape[1] if mask.ndim == 2 else -1
-        for field, trailing in (("light_mask", ()), ("light_xy", (2,)), ("light_depth_fraction", ()), ("light_position", (3,))):
-            shape = tuple(getattr(params, field).shape)
-            if n < 0 or shape != (b, n, *trailing):
-                expected = ", ".join(("B", "N", *map(str, trailing)))
-                raise ValueError(f"{name}.{field}: expected shape ({expected}), N light slots as light_mask (B, N), got {shape}")
-        intervals = {
-            "scale": POSITIVE, "intensity": POSITIVE, "darken": UNIT, "gamma": POSITIVE,
-            "light_index": Interval(0, len(self.bank) - 1), "angle": FINITE, "brightness": NON_NEGATIVE,
-            "contrast": NON_NEGATIVE, "saturation": NON_NEGATIVE, "blur_sigma": POSITIVE, "cct": POSITIVE,
-            "light_xy": FINITE, "light_depth_fraction": UNIT,
-            "metric_scale": NON_NEGATIVE, "light_position": FINITE,
-            "light_intensity": NON_NEGATIVE, "background_darken": _FRACTION, "exposure_target": _FRACTION,
-        }
-        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in intervals.items()})
+    def needs_resolving(self, params: BrightnessPeakParams, depth=None, flat_ground=False, **aux) -> bool:
+        """Whether a call with this depth (or ``flat_ground``) must first resolve the record's
+        depth-dependent fields (see :func:`_needs_resolving`)."""
+        if depth is None and flat_ground is False:
+            return False
+        return _needs_resolving(params)
 
     def light_sources(self, params: BrightnessPeakParams, device, host=None) -> torch.Tensor:
         """The augmented light source of each image, bank linear light, ``(B, 3, S, S)``.
@@ -436,10 +238,10 @@ class BrightnessPeak(RandomTransform):
         largest = max(self.blur_range[1], *host.blur_sigma.tolist())  # batch-independent kernel
         return fn._blur_light_source(lights, params.blur_sigma * to_working, largest * to_working)  # sigma checked with params
 
-    def _apply_validated(self, batched: torch.Tensor, params: BrightnessPeakParams, **aux) -> torch.Tensor:
+    def apply_transform(self, batched: torch.Tensor, params: BrightnessPeakParams, **aux) -> torch.Tensor:
         """The base class's, with the record as given (on the CPU where it was sampled) kept
         for the reads that decide the work: no host sync for them where the image is on CUDA."""
-        return super()._apply_validated(batched, params, host=params, **aux)
+        return super().apply_transform(batched, params, host=params, **aux)
 
     def _apply(
         self, image: torch.Tensor, params: BrightnessPeakParams, depth=None, intrinsics=None,
@@ -465,8 +267,6 @@ class BrightnessPeak(RandomTransform):
         scene = self._scene(image, depth, intrinsics, camera_height, flat_ground)
         if scene is None:
             return self._composite(image, light_sum, params, host)
-        if _needs_resolving(host):
-            params = self.resolve(params, image, depth, intrinsics, camera_height, flat_ground)
         measured = depth is not None  # a flat-ground depth knows nothing of the sky
         depth, intrinsics, _ = scene
         metric = depth * params.metric_scale.reshape(-1, 1, 1, 1)
@@ -691,34 +491,18 @@ class BrightnessPeak(RandomTransform):
             self._working[key] = (item, fn.mean_luminance(item[None])[0])
         return self._working[key]
 
-    def __repr__(self) -> str:
-        """The bank by its ``describe()`` (or its repr, for in-memory banks) and every setting
-        that differs from the constructor's default."""
+    def _repr_head(self) -> str:
+        """The bank by its ``describe()`` (or its repr, for in-memory banks)."""
         try:
             bank = self.bank.describe()
         except (TypeError, AttributeError):
             bank = self.bank
-        defaults = {k: p.default for k, p in inspect.signature(type(self)).parameters.items() if k != "bank"}
-        defaults.update(self._lighting_defaults())  # the arguments whose default (None) follows lighting
-        changed = "".join(f", {k}={getattr(self, k)!r}" for k, d in defaults.items() if hasattr(self, k) and getattr(self, k) != d)
-        return f"BrightnessPeak(bank={bank!r}{changed})"
+        return f"bank={bank!r}"
 
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_working"] = {}  # rebuilt lazily in each worker
         return state
-
-
-_CCT_PROBS = torch.tensor([p for p, _ in LIGHT_TYPES])
-_CCT_PROBS = _CCT_PROBS / _CCT_PROBS.sum()
-_CCT_LOW, _CCT_HIGH = torch.tensor([r for _, r in LIGHT_TYPES]).unbind(1)
-_CCT_WIDTH = _CCT_HIGH - _CCT_LOW
-
-
-def _sample_cct(batch: int, generator) -> torch.Tensor:
-    """Colour temperatures (K) from :data:`~daynight_aug.optics.light_source.LIGHT_TYPES`."""
-    kind = torch.multinomial(_CCT_PROBS, batch, replacement=True, generator=generator)
-    return _CCT_LOW[kind] + _CCT_WIDTH[kind] * torch.rand(batch, generator=generator)
 
 
 def _needs_resolving(host: BrightnessPeakParams) -> bool:
@@ -731,13 +515,6 @@ def _needs_resolving(host: BrightnessPeakParams) -> bool:
         return not host.resolved
     require((host.metric_scale > 0).all(), "params: expected a record resolved from the depth (BrightnessPeak.resolve)")
     return False
-
-
-def light_counts(intensity: torch.Tensor, scale: torch.Tensor) -> np.ndarray:
-    """``N_F = max(round(F / s_F), 1)`` (paper Eq. 3) of CPU float32 ``(B,)`` draws, as int64
-    ``(B,)``: float32 arithmetic (numpy's, as torch's: IEEE), half-way cases rounded up."""
-    ratio = intensity.numpy() / scale.numpy()
-    return np.maximum(np.floor(ratio + np.float32(0.5)), 1).astype(np.int64)
 
 
 def light_colour(lights: torch.Tensor) -> torch.Tensor:

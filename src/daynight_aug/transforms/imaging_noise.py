@@ -2,57 +2,22 @@
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 
 import torch
 
-from .._checks import NON_NEGATIVE, POSITIVE, Interval, check_bool, check_choice, check_device, check_int, check_values
-from .._rng import draw_seeds
-from ..cameras import TUKEY_LAMBDA_RANGE, ProfileTable, list_cameras, resolve_camera
+from .._checks import Interval, check_device
+from ..cameras import ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
 from ..functional import kernels
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
 from ..functional.kernels import noise as noise_kernel
-from ..params import Params
-from ..sampling import check_range, log_uniform, uniform
-from .base import RandomTransform, batch_size_of
-
-NOISE_COMPOSITIONS = ("P", "N", "TL", "P+N", "P+TL")
-ISP_MODELS = ("gamma", "unprocess")
-
-
-@dataclasses.dataclass(frozen=True)
-class ImagingNoiseParams(Params):
-    """Per-sample ING parameters, each ``(B,)``.
-
-    Attributes
-    ----------
-    ratio : light scale factor ``s_n`` (dimensionless); the digital gain that brightens back.
-    gain : system gain ``K``, DN per electron.
-    camera_index : index into the transform's ``cameras``.
-    gaussian_scale, tukey_scale, row_scale : noise sigmas/scales in DN drawn from the camera fit.
-    tukey_lambda : Tukey-lambda shape.
-    noise_seed : int64 seed of this sample's counter-based noise uniforms (``functional.noise.counter_noise``).
-    isp : unprocessing parameters when ``isp="unprocess"``, else None.
-    """
-
-    ratio: torch.Tensor
-    gain: torch.Tensor
-    camera_index: torch.Tensor
-    gaussian_scale: torch.Tensor
-    tukey_scale: torch.Tensor
-    tukey_lambda: torch.Tensor
-    row_scale: torch.Tensor
-    noise_seed: torch.Tensor
-    isp: unprocessing.UnprocessParams | None = None
-
-    nested = {"isp": unprocessing.UnprocessParams}
-    # Format 3: noise from counter-based uniforms of noise_seed (older records seeded torch
-    # generator streams). Format 4: one row-noise offset per sensor row (format 3: per row and
-    # channel). Replaying an older record would give other noise, so it is refused.
-    oldest_format = 4
+from ..params import check_record
+from .base import RandomTransform
+from .records import UNPROCESS_COLUMNS, ImagingNoiseParams
+from .samplers import ImagingNoiseSampler
+from .settings import ISP_MODELS, NOISE_COMPOSITIONS, ImagingNoiseConfig  # noqa: F401  (their old home)
 
 
 class ImagingNoise(RandomTransform):
@@ -105,7 +70,14 @@ class ImagingNoise(RandomTransform):
 
     On CPU the whole chain runs as one fused numba kernel (``functional.kernels.noise``); on
     CUDA, or where the kernels are unavailable, as torch ops with the same math and uniforms.
+
+    The settings are declared in :class:`~daynight_aug.transforms.settings.ImagingNoiseConfig`
+    (``self.settings``; each readable as an attribute), the draws made by
+    :class:`~daynight_aug.transforms.samplers.ImagingNoiseSampler` (``self.sampler``).
     """
+
+    config_type = ImagingNoiseConfig
+    params_type = ImagingNoiseParams
 
     def __init__(
         self,
@@ -121,24 +93,18 @@ class ImagingNoise(RandomTransform):
         rng_device: str | None = None,
         color_bias: bool = False,
     ):
-        self.gain_range = check_range(gain_range, "gain_range")
-        self.ratio_range = check_range(ratio_range, "ratio_range")
-        if self.ratio_range[0] < 1:
-            raise ValueError(f"ratio_range: expected s_n >= 1 (the image is darkened), got {ratio_range!r}")
-        check_choice(noise, NOISE_COMPOSITIONS, "noise")
-        check_choice(isp, ISP_MODELS, "isp")
-        bit_depth = check_int(bit_depth, "bit_depth", 1, 24)
-        self.white_level = gamma_isp.white_level(bit_depth)
+        self.settings = ImagingNoiseConfig(
+            gain_range=gain_range, ratio_range=ratio_range, noise=noise, row=row, quantize=quantize, bit_depth=bit_depth,
+            isp=isp, exact_poisson_below=exact_poisson_below, color_bias=color_bias,
+        )
+        self.white_level = gamma_isp.white_level(self.bit_depth)
         profiles = _profiles(cameras)
         for p in profiles:
-            if p.bit_depth != bit_depth:
+            if p.bit_depth != self.bit_depth:
                 raise ValueError(
-                    f"cameras: profile {p.name!r} is calibrated for {p.bit_depth}-bit raw, but bit_depth={bit_depth}"
+                    f"cameras: profile {p.name!r} is calibrated for {p.bit_depth}-bit raw, but bit_depth={self.bit_depth}"
                 )
         self.profiles = ProfileTable(profiles)
-        self.noise, self.row, self.quantize = noise, check_bool(row, "row"), check_bool(quantize, "quantize")
-        self.bit_depth, self.isp = bit_depth, isp
-        self.exact_poisson_below = fn.check_exact_below(exact_poisson_below, "exact_poisson_below")
         if rng_device is not None:
             check_device(rng_device, "rng_device")
             warnings.warn(
@@ -147,58 +113,28 @@ class ImagingNoise(RandomTransform):
                 DeprecationWarning,
                 stacklevel=2,
             )
-        self.color_bias = check_bool(color_bias, "color_bias")
         if self.color_bias:
             self.profiles.color_bias_table  # checks the profiles' colour-bias rows here, once
+        self.sampler = ImagingNoiseSampler(self.settings, self.profiles)
 
     @property
     def cameras(self) -> tuple[str, ...]:
         """Names of the configured camera profiles, in ``camera_index`` order."""
         return tuple(p.name for p in self.profiles.profiles)
 
-    def sample_params(self, batch_shape, generator: torch.Generator | None = None) -> ImagingNoiseParams:
-        """Draw per-sample parameters (on CPU) in a fixed order from ``generator``."""
-        b = batch_size_of(batch_shape)
-        ratio = uniform(self.ratio_range, b, generator)
-        gain = log_uniform(self.gain_range, b, generator, torch.float64)
-        camera_index = torch.randint(len(self.profiles), (b,), generator=generator)
-        draw = self.profiles.sample(camera_index, gain, generator)
-        isp = unprocessing.sample_unprocess_params(b, generator) if self.isp == "unprocess" else None
-        return ImagingNoiseParams(
-            ratio=ratio,
-            gain=gain.float(),
-            camera_index=camera_index,
-            gaussian_scale=draw.gaussian_scale,
-            tukey_scale=draw.tukey_scale,
-            tukey_lambda=draw.tukey_lambda,
-            row_scale=draw.row_scale,
-            noise_seed=draw_seeds(b, generator),
-            isp=isp,
-        )
+    def record_bounds(self) -> dict:
+        """With ``color_bias``, ``camera_index`` within the cameras (their colour-bias table is indexed by it)."""
+        return {"camera_index": Interval(0, len(self.profiles) - 1)} if self.color_bias else {}
 
     def check_params(self, params: ImagingNoiseParams, name: str = "params") -> None:
-        """Raise ``ValueError`` naming ``name.field`` for a record value :meth:`apply` cannot use:
-        ratio and gain finite > 0, noise scales finite >= 0, the Tukey lambda in
-        :data:`~daynight_aug.cameras.TUKEY_LAMBDA_RANGE`, noise seeds >= 0, and unprocessing
-        parameters with ``isp="unprocess"``."""
-        if not isinstance(params, ImagingNoiseParams):
-            raise TypeError(f"{name}: expected an ImagingNoiseParams record, got {type(params).__name__}")
-        if self.isp == "unprocess" and params.isp is None:
-            raise ValueError(f"{name}.isp: expected unprocessing parameters for isp='unprocess', got None")
-        checks = {
-            "ratio": POSITIVE,
-            "gain": POSITIVE,
-            "gaussian_scale": NON_NEGATIVE,
-            "tukey_scale": NON_NEGATIVE,
-            "row_scale": NON_NEGATIVE,
-            "tukey_lambda": Interval(*TUKEY_LAMBDA_RANGE),
-            "noise_seed": NON_NEGATIVE,
-        }
-        if self.color_bias:  # the camera's colour-bias table is indexed by it
-            checks["camera_index"] = Interval(0, len(self.profiles) - 1)
-        check_values({f"{name}.{field}": (getattr(params, field), interval) for field, interval in checks.items()})
+        """The base class's field checks (ratio and gain finite > 0, noise scales finite >= 0,
+        the Tukey lambda in :data:`~daynight_aug.cameras.TUKEY_LAMBDA_RANGE`, noise seeds >= 0),
+        and with ``isp="unprocess"`` the unprocessing parameters (:data:`UNPROCESS_COLUMNS`)."""
+        super().check_params(params, name)
         if self.isp == "unprocess":
-            unprocessing._check_params(params.isp, params.batch_size)
+            if params.isp is None:
+                raise ValueError(f"{name}.isp: expected unprocessing parameters for isp='unprocess', got None")
+            check_record(params.isp, f"{name}.isp", UNPROCESS_COLUMNS)
 
     def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         if self.isp == "unprocess":
@@ -269,25 +205,13 @@ class ImagingNoise(RandomTransform):
             builtin = p.name in list_cameras() and get_camera(p.name, p.profile) == p
             return p.name if builtin and p.profile == "Profile-1" else p.to_dict()
 
-        return {
-            "gain_range": list(self.gain_range),
-            "ratio_range": list(self.ratio_range),
-            "cameras": [camera(p) for p in self.profiles.profiles],
-            "noise": self.noise,
-            "row": self.row,
-            "quantize": self.quantize,
-            "bit_depth": self.bit_depth,
-            "isp": self.isp,
-            "exact_poisson_below": self.exact_poisson_below,
-            "color_bias": self.color_bias,
-        }
+        settings = self.settings.to_dict()
+        ranges = {k: settings.pop(k) for k in ("gain_range", "ratio_range")}
+        return {**ranges, "cameras": [camera(p) for p in self.profiles.profiles], **settings}
 
-    def __repr__(self) -> str:
-        return (
-            f"ImagingNoise(gain_range={self.gain_range}, ratio_range={self.ratio_range}, "
-            f"cameras={list(self.cameras)}, noise={self.noise!r}, row={self.row}, quantize={self.quantize}, "
-            f"bit_depth={self.bit_depth}, isp={self.isp!r}, color_bias={self.color_bias})"
-        )
+    def _repr_head(self) -> str:
+        """The cameras, unless they are the default (ELD's five)."""
+        return "" if list(self.cameras) == list_cameras() else f"cameras={list(self.cameras)}"
 
 
 def _profiles(cameras) -> list:
