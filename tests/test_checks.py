@@ -295,7 +295,7 @@ def test_stage_probabilities_are_validated_properties(bad):
         (lambda: BrightnessPeak(torch.rand(2, 3, 8, 8)), TypeError, "bank: .* got a tensor .*TensorBank"),
         (lambda: ImagingNoise(bit_depth="14"), TypeError, "bit_depth: expected an int, got str '14'"),
         (lambda: ImagingNoise(bit_depth=14.0), TypeError, "bit_depth: expected an int, got float"),
-        (lambda: ImagingNoise(exact_poisson_below=4096), ValueError, r"exact_poisson_below: expected a threshold in \(0, 256\]"),
+        (lambda: ImagingNoise(exact_poisson_below=4096), ValueError, r"exact_poisson_below: expected .*in \(0, 256\]"),
         (lambda: ImagingNoise(exact_poisson_below="64"), TypeError, "exact_poisson_below: expected a number"),
     ],
 )

@@ -107,6 +107,15 @@ def check_option(value, name: str, options: tuple[str, ...]) -> str:
     return str(value)
 
 
+def check_key(value, name: str) -> str:
+    """A non-empty string naming an entry of a data dict (``None`` is not the key ``"None"``)."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected a str (a key of the data dict), got {type(value).__name__} {value!r}")
+    if not value:
+        raise ValueError(f"{name}: expected a non-empty key, got ''")
+    return str(value)
+
+
 def _check_float32(magnitude: float, name: str, value) -> None:
     if magnitude > FLOAT32_LIMIT:
         raise ValueError(f"{name}: expected magnitudes up to 2**127 (values are sampled and used in float32), got {value!r}")

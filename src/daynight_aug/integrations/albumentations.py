@@ -81,6 +81,7 @@ import torch
 
 from .. import pipeline as _pipeline
 from .._checks import check_bool
+from .._config import check_key
 
 # 2.0.8: the release this adapter is tested with (pyproject's lower bound)
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than(albumentations.__version__, (2, 0, 8)):
@@ -145,8 +146,8 @@ class DayToNight(ImageOnlyTransform):
         self.intrinsics = None if intrinsics is None else _matrix(intrinsics, "intrinsics")
         self.camera_height = camera_height_option(camera_height)
         self.flat_ground = check_bool(flat_ground, "flat_ground")
-        self.depth_key = str(depth_key)
-        self.intrinsics_key = str(intrinsics_key)
+        self.depth_key = check_key(depth_key, "depth_key")
+        self.intrinsics_key = check_key(intrinsics_key, "intrinsics_key")
 
     @property
     def targets(self):
@@ -339,6 +340,8 @@ def _image_to_tensor(img, name: str, batched: bool) -> torch.Tensor:
     if img.ndim != ndim or img.shape[-1] != 3:
         expected = "(N, H, W, 3)" if batched else "(H, W, 3)"
         raise ValueError(f"{name}: expected an RGB array of shape {expected}, got {img.shape}")
+    if 0 in img.shape:
+        raise ValueError(f"{name}: expected a non-empty image, got shape {img.shape}")
     if img.dtype not in (np.uint8, np.float32, np.float64):
         raise TypeError(f"{name}: expected dtype uint8 or float32 (values in [0, 1]), got {img.dtype}")
     planar = _channels_first(img if img.dtype != np.float64 else img.astype(np.float32))

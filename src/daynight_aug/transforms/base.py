@@ -70,8 +70,8 @@ class RandomTransform:
         """Fill in the parts of a record that depend on the data (e.g. depth); default: none."""
         return params
 
-    def needs_resolving(self, params: Params) -> bool:
-        """Whether ``params`` still lacks what :meth:`resolve` fills in; default: never."""
+    def needs_resolving(self, params: Params, **aux) -> bool:
+        """Whether a call with ``aux`` must first fill in what :meth:`resolve` fills in; default: never."""
         return False
 
     def record_bounds(self) -> dict:
@@ -120,7 +120,7 @@ class RandomTransform:
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
                 f"got {params.batch_size}"
             )
-        if self.needs_resolving(params):
+        if self.needs_resolving(params, **aux):
             params = self.resolve(params, batched, **aux)
         out = self.apply_transform(batched, params, **aux)
         return out[0] if was_unbatched else out
