@@ -12,6 +12,7 @@ Images are tiny and the light-source bank is in memory, so the file runs in seco
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -202,6 +203,8 @@ BAD_VALUES = [
     None, math.nan, math.inf, -math.inf, -1, 0, 0.0, 1e-30, 1e30, 2**70, True, "1", "12", "x", [], [1.0], (1.0,),
     (2.0, 1.0), (0.0, 1.0), (math.nan, 1.0), (1.0, math.inf), (-1.0, 1.0), (0.5, 0.5), (1.0, 2.0, 3.0), {"a": 1},
     np.float32(0.5), np.int64(3), torch.tensor(0.5), torch.tensor([1.0, 2.0]), 0.5, 1.0, 2, 8, 24, 64,
+    # the outside audit's (issue 19): bytes, sets, bool pairs, finite but huge, option arrays
+    b"12", {1.0, 2.0}, (True, True), (1.0, 1e300), 1e300, np.array(["P", "N"]), np.array(["cct"]),
 ]
 ING_ARGS = ["gain_range", "ratio_range", "cameras", "noise", "row", "quantize", "bit_depth", "isp", "exact_poisson_below", "rng_device"]
 BPG_ARGS = [
@@ -612,3 +615,89 @@ def test_torchvision_adapter_names_the_image_for_an_empty_batch():
 
     with pytest.raises(ValueError, match=r"image: expected a batch of at least one image, got shape \(0, 3, 4, 4\)"):
         TorchvisionDayToNight(PIPELINE)(torch.zeros(0, 3, 4, 4))
+
+
+# -- what the outside audit found (issue 19; each failed before its fix) ------------------------------
+
+def _bpg(**kwargs):
+    return BrightnessPeak(blob_bank(2, 16), light_resolution=8, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "build, error, message",
+    [
+        # check_range read any iterable of float()-able things: bytes, strings, bools, sets, dict keys
+        (lambda: ImagingNoise(gain_range=b"12"), TypeError, r"gain_range: expected a \(min, max\) pair of numbers, got bytes"),
+        (lambda: _bpg(scale_range="12"), TypeError, r"scale_range: expected a \(min, max\) pair of numbers, got str"),
+        (lambda: _bpg(scale_range=(True, True)), TypeError, r"scale_range\[0\]: expected a real number, got bool"),
+        (lambda: _bpg(darken_range={0.5, 0.9}), TypeError, "darken_range: expected a .* got a set"),
+        (lambda: _bpg(contrast_range={0.8: "a", 1.2: "b"}), TypeError, "contrast_range: expected a .* got a dict"),
+        (lambda: ImagingNoise(ratio_range=np.array([True, False])), TypeError, r"ratio_range\[0\]: expected a real number, got bool"),
+        # finite but huge: passed construction, then failed in float32 sampling with torch's message
+        (lambda: ImagingNoise(ratio_range=(1, 1e300)), ValueError, r"ratio_range: expected magnitudes up to 2\*\*127"),
+        (lambda: _bpg(intensity_range=(1, 1e300)), ValueError, "intensity_range: expected magnitudes"),
+        (lambda: _bpg(gamma_range=(1, 1e300)), ValueError, "gamma_range: expected magnitudes"),
+        (lambda: _bpg(light_intensity_range=(1, 1e39)), ValueError, "light_intensity_range: expected magnitudes"),
+        (lambda: _bpg(blur_range=(0.1, 1e300)), ValueError, r"blur_range: expected min and max in \(0, 512\]"),
+        (lambda: _bpg(intensity_range=(1, 1e6)), ValueError, "intensity_range: expected at most 1024 lights per image"),
+        (lambda: _bpg(min_light_depth=1e300), ValueError, "min_light_depth: expected magnitudes"),
+        (lambda: _bpg(max_light_depth=1e300), ValueError, "max_light_depth: expected magnitudes"),
+        # string options given numpy arrays: numpy's ambiguity error, or accepted and failing at every call
+        (lambda: ImagingNoise(noise=np.array(["P", "N"])), TypeError, "noise: expected one of .* got ndarray"),
+        (lambda: _bpg(colour=np.array(["cct"])), TypeError, "colour: expected one of .* got ndarray"),
+        (lambda: _bpg(lighting=np.array(["paper"])), TypeError, "lighting: expected one of .* got ndarray"),
+        (lambda: _bpg(placement=np.array(["paper"])), TypeError, "placement: expected one of .* got ndarray"),
+    ],
+)
+def test_constructor_arguments_found_by_the_audit(build, error, message):
+    with pytest.raises(error, match=message):
+        build()
+
+
+def test_ranges_still_take_numpy_and_tensor_pairs():
+    assert ImagingNoise(gain_range=np.array([0.2, 0.5]), ratio_range=torch.tensor([10.0, 20.0])).ratio_range == (10.0, 20.0)
+    assert _bpg(scale_range=[np.float32(0.5), 1]).scale_range == (0.5, 1.0)
+
+
+@pytest.mark.parametrize("field, value, error, message", [
+    ("ratio", "x", TypeError, "ImagingNoiseParams.ratio: expected a torch.Tensor, got str"),
+    ("gain", [0.5, "x"], TypeError, "ImagingNoiseParams.gain: expected a torch.Tensor, got list"),
+    ("ratio", torch.full((2, 2), 100.0), ValueError, r"params.ratio: expected shape \(B\) with B = 2"),
+    ("noise_seed", torch.tensor([1.0, 2.0]), ValueError, "params.noise_seed: expected an int64 tensor, got torch.float32"),
+    ("tukey_lambda", torch.zeros(3), ValueError, "ImagingNoiseParams: expected every field to have the same batch size"),
+])
+def test_a_malformed_record_is_refused_before_the_kernel_runs(field, value, error, message):
+    """A record with a field replaced gave ``RuntimeError: The size of tensor a...`` and made the
+    fused noise kernel fail, which switched the fast path off for the rest of the process."""
+    from daynight_aug.functional import kernels
+
+    x = torch.rand(2, 3, 6, 8, generator=torch.Generator().manual_seed(0))
+    night, params = ING(x, generator=torch.Generator().manual_seed(1), return_params=True)
+    enabled = kernels.enabled()
+    with pytest.raises(error, match=message):
+        ING.apply(x, dataclasses.replace(params, **{field: value}))
+    assert kernels.enabled() == enabled
+    assert torch.equal(ING.apply(x, params), night)
+
+
+def test_a_shortened_unprocessing_matrix_names_its_field():
+    record = ImagingNoise(isp="unprocess").sample_params(2, torch.Generator().manual_seed(0)).to_dict()
+    record["isp"]["rgb_to_cam"] = [m[:2] for m in record["isp"]["rgb_to_cam"]]
+    with pytest.raises(ValueError, match=r"ImagingNoiseParams.isp.rgb_to_cam: expected shape \(B, 3, 3\)"):
+        ImagingNoiseParams.from_dict(record)
+    record = PIPELINE.sample_params(2, torch.Generator().manual_seed(0)).to_dict()
+    record["bpg"]["light_xy"] = [[xy[:1] for xy in row] for row in record["bpg"]["light_xy"]]  # (B, N, 1)
+    with pytest.raises(ValueError, match=r"params.bpg.light_xy: expected shape \(B, N, 2\) with B = 2"):
+        PIPELINE.apply(torch.rand(2, 3, 6, 8), DayToNightParams.from_dict(record))
+
+
+def test_albumentations_adapter_names_a_zero_sized_image_and_a_key_that_is_not_a_string():
+    pytest.importorskip("albumentations")
+    from daynight_aug.integrations.albumentations import DayToNight as AlbumentationsDayToNight
+
+    with pytest.raises(TypeError, match="depth_key: expected a str"):
+        AlbumentationsDayToNight(PIPELINE, depth_key=None)
+    with pytest.raises(ValueError, match="intrinsics_key: expected a non-empty key"):
+        AlbumentationsDayToNight(PIPELINE, intrinsics_key="")
+    with pytest.raises(ValueError, match=r"image: expected a non-empty image, got shape \(0, 8, 3\)"):
+        AlbumentationsDayToNight(PIPELINE)(image=np.zeros((0, 8, 3), np.uint8))

@@ -59,7 +59,7 @@ def test_imaging_noise_still_refuses_a_bad_unprocessing_record_before_applying()
     t = ImagingNoise(isp="unprocess")
     p = t.sample_params(1, torch.Generator().manual_seed(0))
     bad = dataclasses.replace(p, isp=dataclasses.replace(p.isp, red_gain=-p.isp.red_gain))
-    with pytest.raises(ValueError, match="positive gains"):
+    with pytest.raises(ValueError, match=r"params.isp.red_gain: expected finite values in \(0, inf\)"):
         t.apply(torch.rand(3, 8, 8), bad)
 
 

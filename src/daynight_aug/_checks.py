@@ -193,10 +193,13 @@ def check_device(value, name: str) -> str | None:
 
 
 def check_choice(value, options: tuple[str, ...], name: str) -> str:
-    """``value`` if it is one of ``options``, else ``ValueError`` naming ``name`` and the options."""
+    """``value`` if it is one of the strings ``options``: ``TypeError`` for a non-string (a numpy
+    array of strings included: it is not an option), ``ValueError`` naming the options else."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected one of {options} (a str), got {type(value).__name__} {value!r}")
     if value not in options:
         raise ValueError(f"{name}: expected one of {options}, got {value!r}")
-    return value
+    return str(value)
 
 
 def check_probability(value, name: str) -> float:

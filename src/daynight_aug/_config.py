@@ -19,12 +19,11 @@ from __future__ import annotations
 import dataclasses
 import numbers
 from collections.abc import Mapping, Sequence, Set
-from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
-from ._checks import FINITE, POSITIVE, Interval, check_bool, check_int, check_number, check_probability
+from ._checks import FINITE, POSITIVE, Interval, check_bool, check_choice, check_int, check_number, check_probability
 
 # Half of float32's largest finite value (3.4e38): bounds, their difference (``uniform_`` draws
 # ``min + (max - min) u``) and the exp of their float32 logs (log-uniform draws) stay finite.
@@ -66,9 +65,9 @@ def check_range(value, name: str, within: Interval = POSITIVE) -> tuple[float, f
     bools); ``ValueError`` for NaN, Inf, a reversed pair or values outside ``within``.
     """
     if isinstance(value, (np.ndarray, torch.Tensor)):
-        if value.ndim != 1 or value.dtype in (np.bool_, torch.bool) or not (value.dtype.is_floating_point if isinstance(value, torch.Tensor) else np.issubdtype(value.dtype, np.number)):
-            raise TypeError(f"{name}: expected a (min, max) pair of numbers, got a {type(value).__name__} of dtype {value.dtype} and shape {tuple(value.shape)}")
-        items = value.tolist()
+        if value.ndim != 1:
+            raise ValueError(f"{name}: expected a (min, max) pair of numbers, got an array of shape {tuple(value.shape)}")
+        items = value.tolist()  # Python numbers (or bools, strings: refused below)
     elif isinstance(value, Sequence) and not isinstance(value, (str, bytes, bytearray)):
         items = list(value)
     else:
@@ -97,16 +96,6 @@ def check_real(value, name: str, within: Interval = FINITE) -> float:
     return number
 
 
-def check_option(value, name: str, options: tuple[str, ...]) -> str:
-    """One of the strings ``options``: ``TypeError`` for a non-string (a numpy array of strings
-    included), ``ValueError`` naming the options for another string."""
-    if not isinstance(value, str):
-        raise TypeError(f"{name}: expected one of {options} (a str), got {type(value).__name__} {value!r}")
-    if value not in options:
-        raise ValueError(f"{name}: expected one of {options}, got {value!r}")
-    return str(value)
-
-
 def check_key(value, name: str) -> str:
     """A non-empty string naming an entry of a data dict (``None`` is not the key ``"None"``)."""
     if not isinstance(value, str):
@@ -132,7 +121,7 @@ VALIDATORS = {
     "number": lambda value, name, spec: check_real(value, name, spec.within),
     "integer": _integer,
     "probability": lambda value, name, spec: check_probability(value, name),
-    "option": lambda value, name, spec: check_option(value, name, spec.options),
+    "option": lambda value, name, spec: check_choice(value, spec.options, name),
     "bool": lambda value, name, spec: check_bool(value, name),
 }
 
@@ -143,13 +132,11 @@ class Settings:
     validator of its kind (in field order, so the first bad argument is named), then
     :meth:`resolve_defaults` fills in the optional ones and :meth:`check` relates fields."""
 
-    kinds: ClassVar[Mapping[str, Any]] = VALIDATORS
-
     def __post_init__(self):
         for field in dataclasses.fields(self):
             spec, value = spec_of(field), getattr(self, field.name)
             if not (value is None and spec.optional):
-                object.__setattr__(self, field.name, self.kinds[spec.kind](value, field.name, spec))
+                object.__setattr__(self, field.name, VALIDATORS[spec.kind](value, field.name, spec))
         for name, value in self.resolve_defaults().items():
             object.__setattr__(self, name, value)
         self.check()
