@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, DayToNight, DayToNightParams, ImagingNoise
-from daynight_aug.functional import kernels
+from daynight_aug.functional import cpu
 from daynight_aug.pipeline import PRESETS
 from daynight_aug.transforms import BrightnessPeakParams, ImagingNoiseParams
 from synthetic import blob_bank
@@ -145,7 +145,7 @@ def test_the_cpu_kernels_agree_with_the_torch_path(case, data, monkeypatch):
     x, depth, k = data
     aux = aux_for(t, depth, k)
     night, params = run(t, x, aux)
-    monkeypatch.setenv(kernels.ENV_SWITCH, "0")
+    monkeypatch.setenv(cpu.ENV_SWITCH, "0")
     assert_close(t.apply(x, params, **aux), night)
 
 

@@ -669,14 +669,14 @@ def test_ranges_still_take_numpy_and_tensor_pairs():
 def test_a_malformed_record_is_refused_before_the_kernel_runs(field, value, error, message):
     """A record with a field replaced gave ``RuntimeError: The size of tensor a...`` and made the
     fused noise kernel fail, which switched the fast path off for the rest of the process."""
-    from daynight_aug.functional import kernels
+    from daynight_aug.functional import cpu
 
     x = torch.rand(2, 3, 6, 8, generator=torch.Generator().manual_seed(0))
     night, params = ING(x, generator=torch.Generator().manual_seed(1), return_params=True)
-    enabled = kernels.enabled()
+    failures = cpu.failures()
     with pytest.raises(error, match=message):
         ING.apply(x, dataclasses.replace(params, **{field: value}))
-    assert kernels.enabled() == enabled
+    assert cpu.failures() == failures  # refused before any kernel ran
     assert torch.equal(ING.apply(x, params), night)
 
 

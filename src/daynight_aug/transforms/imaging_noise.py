@@ -9,10 +9,8 @@ import torch
 from .._checks import Interval, check_device
 from ..cameras import ProfileTable, list_cameras, resolve_camera
 from ..functional import isp as gamma_isp
-from ..functional import kernels
 from ..functional import noise as fn
 from ..functional import unprocess as unprocessing
-from ..functional.kernels import noise as noise_kernel
 from ..params import check_record
 from .base import RandomTransform
 from .records import UNPROCESS_COLUMNS, ImagingNoiseParams
@@ -132,23 +130,18 @@ class ImagingNoise(RandomTransform):
         and with ``isp="unprocess"`` the unprocessing parameters (:data:`UNPROCESS_COLUMNS`)."""
         super().check_params(params, name)
         if self.isp == "unprocess":
-            if params.isp is None:
-                raise ValueError(f"{name}.isp: expected unprocessing parameters for isp='unprocess', got None")
+            if not isinstance(params.isp, unprocessing.UnprocessParams):
+                raise TypeError(f"{name}.isp: expected unprocessing parameters (UnprocessParams) for isp='unprocess', got {type(params.isp).__name__}")
             check_record(params.isp, f"{name}.isp", UNPROCESS_COLUMNS)
 
     def _apply(self, image: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         if self.isp == "unprocess":
-            linear = unprocessing._unprocess(image, params.isp, mosaic=True)
+            linear = unprocessing.unprocess(image, params.isp, mosaic=True, check_input=False)
             raw = linear * (self.white_level / params.ratio.reshape(-1, 1, 1, 1))
             noisy = self.add_noise(raw, params)
             linear = torch.clamp(noisy * (params.ratio.reshape(-1, 1, 1, 1) / self.white_level), 0.0, 1.0)
-            return unprocessing._process(linear, params.isp, tuple(image.shape[-2:]))
-        fused = self._fused(image, params, isp_in_kernel=True)
-        if fused is not None:
-            return fused
-        raw = gamma_isp._rgb_to_dark_raw(image, params.ratio, self.bit_depth)
-        noisy = self._torch_noise(raw, params)
-        return gamma_isp._dark_raw_to_rgb(noisy, params.ratio, self.bit_depth)
+            return unprocessing.process(linear, params.isp, tuple(image.shape[-2:]), check_input=False)
+        return gamma_isp.noisy_capture(image, params.ratio, params.noise_seed, self.bit_depth, **self._noise_terms(params, image))
 
     def add_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
         """The configured noise on a raw frame in DN, shape ``(B, C, H, W)``; deterministic given params.
@@ -156,8 +149,7 @@ class ImagingNoise(RandomTransform):
         Uniforms are counter-based, from ``params.noise_seed`` (``functional.noise.counter_noise``):
         the same on CPU (fused kernel) and CUDA (torch ops), to float rounding.
         """
-        fused = self._fused(raw_dn, params, isp_in_kernel=False)
-        return fused if fused is not None else self._torch_noise(raw_dn, params)
+        return fn.counter_noise(raw_dn, params.noise_seed, **self._noise_terms(params, raw_dn))
 
     def _noise_terms(self, params: ImagingNoiseParams, like: torch.Tensor) -> dict:
         """The keyword arguments of ``functional.noise.counter_noise`` for this configuration and a
@@ -177,22 +169,6 @@ class ImagingNoise(RandomTransform):
             "quantize": self.quantize,
             "exact_below": self.exact_poisson_below,
         }
-
-    def _torch_noise(self, raw_dn: torch.Tensor, params: ImagingNoiseParams) -> torch.Tensor:
-        """:meth:`add_noise` as torch ops (CUDA, fallback, and the kernels' test reference)."""
-        return fn.counter_noise(raw_dn, params.noise_seed, **self._noise_terms(params, raw_dn))
-
-    def _fused(self, data: torch.Tensor, params: ImagingNoiseParams, isp_in_kernel: bool) -> torch.Tensor | None:
-        """The fused CPU kernel on ``data`` (an image if ``isp_in_kernel``, else raw DN); None where
-        it does not apply (not on CPU, kernels disabled or failed: see ``functional.kernels``)."""
-        if not kernels.accepts(data):  # CPU float32, no autograd
-            return None
-        terms = self._noise_terms(params, data)
-        if terms["bias_dn"] is not None and terms["bias_dn"].ndim != 2:
-            return None  # a colour bias tiled over a full mosaic is not per channel: torch path
-        return noise_kernel.fused_noise(
-            data, params.noise_seed, params.ratio, isp_in_kernel, self.white_level, gamma_isp.G_N, **terms
-        )
 
     def config(self) -> dict:
         """JSON-safe constructor arguments; ``ImagingNoise(**config)`` rebuilds this transform.
