@@ -229,13 +229,11 @@ class DayToNight(RandomStages):
         """Deterministic given ``params``; stages run only on the samples where they fired.
 
         The record is validated first (:meth:`check_params`); a BrightnessPeak record sampled
-        but not resolved is resolved from ``aux`` (as :meth:`BrightnessPeak.apply` does).
-        Never returns the input's storage.
+        but not resolved is resolved from ``aux`` on the samples where it fired
+        (:meth:`RandomStages.apply_stages`). Never returns the input's storage.
         """
         batched, was_unbatched = check_image(image)
         self._check_record(params, batched)
-        if self.bpg.needs_resolving(params.bpg, **aux):
-            params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
         out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
         return out[0] if was_unbatched else out
 

@@ -74,6 +74,12 @@ class RandomTransform:
         """Whether a call with ``aux`` must first fill in what :meth:`resolve` fills in; default: never."""
         return False
 
+    def resolved(self, params: Params, batched: torch.Tensor, **aux) -> Params:
+        """``params`` resolved from ``aux`` (on the float32 working image) where
+        :meth:`needs_resolving` says a call must first do so: a sampled record given to
+        ``apply``. ``__call__`` resolves every record it samples itself."""
+        return self.resolve(params, working_image(batched), **aux) if self.needs_resolving(params, **aux) else params
+
     def record_bounds(self) -> dict:
         """Intervals of record fields that depend on this transform (e.g. its bank's size),
         replacing their field metadata's in :meth:`check_params`; default: none."""
@@ -96,7 +102,7 @@ class RandomTransform:
     def apply_transform(self, batched: torch.Tensor, params: Params, **aux) -> torch.Tensor:
         """The transform on a ``(B, 3, H, W)`` image from ``check_image`` and a record already
         checked (:meth:`check_params`) and resolved: the hook containers call per stage."""
-        work = batched if batched.dtype == torch.float32 else batched.float()
+        work = working_image(batched)
         return self._apply(work, params.to(work.device), **aux).to(batched.dtype)
 
     def _apply(self, image: torch.Tensor, params: Params, **aux) -> torch.Tensor:
@@ -120,9 +126,7 @@ class RandomTransform:
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
                 f"got {params.batch_size}"
             )
-        if self.needs_resolving(params, **aux):
-            params = self.resolve(params, batched, **aux)
-        out = self.apply_transform(batched, params, **aux)
+        out = self.apply_transform(batched, self.resolved(params, batched, **aux), **aux)
         return out[0] if was_unbatched else out
 
     def __call__(self, image: torch.Tensor, generator: torch.Generator | None = None, return_params: bool = False, **aux):
@@ -184,7 +188,7 @@ class RandomStages:
         """``{"<stage>_fired": (B,) bool}`` drawn in stage order from ``generator``."""
         return {f"{stage}_fired": torch.rand(batch, generator=generator) < getattr(self, p) for stage, p in self.stages}
 
-    def apply_stages(self, batched: torch.Tensor, params: Params, aux: dict, stage_aux: dict) -> torch.Tensor:
+    def apply_stages(self, batched: torch.Tensor, params: Params, aux: dict, stage_aux: tuple[str, ...]) -> torch.Tensor:
         """Each stage on the samples where it fired (``stage_aux``: the stages that get ``aux``).
 
         The result never shares storage with ``batched``: where no stage fired on any sample, a
@@ -198,12 +202,19 @@ class RandomStages:
             if index.numel() == 0:
                 continue
             if index.numel() == out.shape[0]:  # every sample: no copies in and out
-                out = transform.apply_transform(out, record, **extra)
+                out = transform.apply_transform(out, transform.resolved(record, out, **extra), **extra)
                 continue
             sub_aux = {k: select_rows(v, index, batched.shape[0]) for k, v in extra.items()}
-            done = transform.apply_transform(out.index_select(0, index.to(out.device)), record.select(index), **sub_aux)
+            sub = out.index_select(0, index.to(out.device))
+            done = transform.apply_transform(sub, transform.resolved(record.select(index), sub, **sub_aux), **sub_aux)
             out = out.index_copy(0, index.to(out.device), done)
         return out.clone() if out is batched else out
+
+
+def working_image(batched: torch.Tensor) -> torch.Tensor:
+    """The float32 image a transform computes on (float16, bfloat16 and float64 inputs are
+    converted, and the result converted back)."""
+    return batched if batched.dtype == torch.float32 else batched.float()
 
 
 def select_rows(value, index: torch.Tensor, batch: int):
