@@ -12,8 +12,9 @@ engine does; this module is what it runs.
 
 :class:`RenderImages` is a Ray Data ``map_batches`` callable class: each Ray actor holds one
 :class:`~daynight_aug.DayToNight`, rebuilt once from ``pipeline.to_dict()`` (as stored in the run's
-``pipeline.json``), and renders every image of its batches through the same per-image function as
-the local engine (read, render with one torch thread, save atomically inside ``OUTPUT_DIR``). An
+``pipeline.json``), and renders every image of its batches through the same per-image worker as
+the local engine (:class:`daynight_aug.render.ImageRenderer`: read, render with one torch thread,
+save atomically inside ``OUTPUT_DIR``). An
 image's key is ``(0, index)``, ``index`` being the position of its relative path (its stable id)
 in the sorted listing of ``INPUT_DIR`` (:func:`daynight_aug.render.find_images`): outputs are
 byte-identical to ``engine="local"`` whatever the number of actors or nodes.
@@ -21,7 +22,8 @@ byte-identical to ``engine="local"`` whatever the number of actors or nodes.
 The actors write the images; the driver (the process that called ``render_folder``) writes
 ``pipeline.json`` and appends each ``params.jsonl`` line once the actor has saved its image, so
 every node must see ``INPUT_DIR``, ``OUTPUT_DIR`` (and the depth folder) at the same paths: a
-shared file system. ``daynight-aug`` must be installed on every node.
+shared file system. ``daynight-aug`` must be installed on every node, and a run's depth model
+(``depth_model="module:function"``) importable there: each actor loads it by that name.
 
 Ray is not a dependency of ``daynight-aug``: importing this module raises an ``ImportError`` naming
 the ``[ray]`` extra when Ray Data is missing or older than 2.31.
@@ -35,7 +37,7 @@ import warnings
 import numpy as np
 
 from . import missing, older_than
-from ..render import _build, _render_one
+from ..render.worker import ImageRenderer
 
 MIN_VERSION = (2, 31)  # the lowest Ray tested here (NumPy 2); map_batches(concurrency=) needs 2.9
 
@@ -92,15 +94,10 @@ class RenderImages:
     """
 
     def __init__(self, header: dict, input_dir: str, output_dir: str, depth_dir: str | None = None):
-        self.pipeline = _build(header["pipeline"])
-        self.header, self.input_dir, self.output_dir, self.depth_dir = header, input_dir, output_dir, depth_dir
+        self.render = ImageRenderer(header, input_dir, output_dir, depth_dir)
 
     def __call__(self, batch: dict) -> dict:
-        folders = (self.input_dir, self.output_dir, self.depth_dir)
-        lines = [
-            json.dumps(_render_one(self.pipeline, self.header, *folders, int(index), str(rel)))
-            for index, rel in zip(batch["index"], batch["path"])
-        ]
+        lines = [json.dumps(self.render(int(index), str(rel))) for index, rel in zip(batch["index"], batch["path"])]
         return {"line": np.array(lines, dtype=object)}
 
 
