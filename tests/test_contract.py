@@ -18,7 +18,7 @@ from daynight_aug.functional import cpu
 from daynight_aug.pipeline import PRESETS
 from daynight_aug.transforms import BrightnessPeakParams, ImagingNoiseParams
 from synthetic import blob_bank
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 from test_kernels import assert_close
 
 BANK = blob_bank(n=2, size=32)
