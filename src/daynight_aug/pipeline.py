@@ -234,6 +234,7 @@ class DayToNight(RandomStages):
         """
         batched, was_unbatched = check_image(image)
         self._check_record(params, batched)
+        self.bpg.check_apply_aux(aux)
         out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
         return out[0] if was_unbatched else out
 
@@ -246,8 +247,9 @@ class DayToNight(RandomStages):
     def __call__(self, image, key=None, generator=None, return_params: bool = False, **aux):
         """Sample (from ``key`` or ``generator`` or the pipeline's own generator) and apply.
 
-        ``aux`` (depth, intrinsics, camera_height, flat_ground) goes to BrightnessPeak; with depth,
-        the returned record holds the resolved metric scale and light positions.
+        ``aux`` (depth, intrinsics, camera_height, flat_ground, avoid) goes to BrightnessPeak; with
+        depth, the returned record holds the resolved metric scale and light positions, with
+        ``avoid`` the light centres moved off the objects (:meth:`BrightnessPeak.resolve`).
         """
         batched, was_unbatched = check_image(image)
         b = batched.shape[0]
@@ -259,7 +261,7 @@ class DayToNight(RandomStages):
             params = self.sample_params(b, generator)
         params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
         self._check_record(params, batched)
-        out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
+        out = self.apply_stages(batched, params, self.bpg.apply_aux(aux), stage_aux=("bpg",))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 

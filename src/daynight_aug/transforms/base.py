@@ -50,6 +50,9 @@ class RandomTransform:
 
     config_type: ClassVar[type[Settings]]
     params_type: ClassVar[type[Params]]
+    # Auxiliary inputs of ``__call__`` that only ``resolve`` reads: the record then holds what
+    # they decided, so ``apply`` replays it without them.
+    resolve_only: tuple[str, ...] = ()
 
     def __init_subclass__(cls, **kwargs):
         """Each setting readable as an attribute of the transform (read-only: build a new
@@ -121,6 +124,7 @@ class RandomTransform:
         """
         batched, was_unbatched = check_image(image)
         self.check_params(params)
+        self.check_apply_aux(aux)
         if params.batch_size != batched.shape[0]:
             raise ValueError(
                 f"params: expected a record of {batched.shape[0]} samples for this image batch, "
@@ -137,7 +141,7 @@ class RandomTransform:
         batched, was_unbatched = check_image(image)
         params = self.resolve(self.sample_params(batched.shape[0], generator), batched, **aux)
         self.check_params(params)
-        out = self.apply_transform(batched, params, **aux)
+        out = self.apply_transform(batched, params, **self.apply_aux(aux))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
@@ -158,6 +162,16 @@ class RandomTransform:
         parts = [self._repr_head()] if self._repr_head() else []
         parts += [f"{k}={v!r}" for k, v in self.settings.changed().items()]
         return f"{type(self).__name__}({', '.join(parts)})"
+
+    def apply_aux(self, aux: dict) -> dict:
+        """The auxiliary inputs of a call that ``apply`` takes: all but :attr:`resolve_only`."""
+        return {k: v for k, v in aux.items() if k not in self.resolve_only}
+
+    def check_apply_aux(self, aux: dict) -> None:
+        """``TypeError`` naming an input of :attr:`resolve_only` given to ``apply``."""
+        for name in self.resolve_only:
+            if name in aux:
+                raise TypeError(f"{name}: apply replays a record, which holds what {name} decided; pass {name} to __call__ or resolve")
 
 
 class Probability:

@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from .._checks import Interval, check_bank, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import cpu, geometry, shading
+from ..functional import clearance, cpu, geometry, shading
 from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from ..functional.kernels import shading as shading_kernel
 from ..functional.color import safe_pow
@@ -133,7 +133,7 @@ class BrightnessPeak(RandomTransform):
     ``flat_ground=True`` without depth assumes a level ground plane at ``camera_height`` (and
     KITTI-like intrinsics if none are given) so images without depth still get road reflections.
     Invalid depth (0, inf, NaN) gets no reflection. Without depth only the light sources are
-    composited.
+    composited. ``avoid=`` (``__call__``, :meth:`resolve`) keeps the lights off labelled objects.
 
     The settings are declared in :class:`~daynight_aug.transforms.settings.BrightnessPeakConfig`
     (``self.settings``; each readable as an attribute), the draws made by
@@ -142,6 +142,7 @@ class BrightnessPeak(RandomTransform):
 
     config_type = BrightnessPeakConfig
     params_type = BrightnessPeakParams
+    resolve_only = ("avoid",)
 
     def __init__(
         self,
@@ -355,15 +356,20 @@ class BrightnessPeak(RandomTransform):
         normals, float32 CPU tensors without autograd, kernels enabled."""
         return self.lighting == "physical" and self.normals == "exact" and cpu.accepts(image, metric_depth)
 
-    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground=False):
+    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground=False, avoid=None):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``
         (:func:`~daynight_aug.transforms.placement.resolve_lights`).
 
-        Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
-        is resolved from its own depth only, so a batch gives its samples' records exactly.
+        ``avoid`` (bool mask or xyxy pixel boxes): lights moved off those objects, or turned off
+        where no room is left (:func:`~daynight_aug.functional.clearance.spare_lights`).
+
+        Without depth (and ``flat_ground=False``) nothing more is filled in. Each sample is
+        resolved from its own depth only, so a batch gives its samples' records exactly.
         The resolved fields are on the depth's device, the others where they were.
         """
         batched = image if image.ndim == 4 else image[None]
+        if avoid is not None:
+            params = clearance.spare_lights(params, avoid, batched.shape[-2:])
         scene = Scene.from_inputs(batched, depth, intrinsics, camera_height, flat_ground)
         return params if scene is None else self.resolve_scene(params, scene)
 
