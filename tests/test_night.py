@@ -75,14 +75,14 @@ def test_night_record_replays_and_batches():
 def test_sky_mask_darkens_only_the_sky():
     pipeline = DayToNight.preset("night", seed=1)
     pipeline.ing_probability = 0.0
-    pipeline.bpg.intensity_range = pipeline.bpg.scale_range = (2.0, 2.0)  # one light; it covers the frame evenly enough
     image = torch.full((3, 32, 48), 0.6)
     sky = torch.zeros(1, 32, 48, dtype=torch.bool)
     sky[:, :8] = True
     plain, record = pipeline(image, key=(0, 0), return_params=True)
     masked = pipeline(image, key=(0, 0), sky=sky)
-    # the ground keeps its light (or gains a little: the meter sees a darker frame), the sky loses
-    assert torch.all(masked[:, 8:] >= plain[:, 8:])
+    # the ground keeps its light (lights seen in the sky move out to 25 m, so its reflections
+    # change a little; the meter sees a darker frame), the unlit sky loses
+    assert float(masked[:, 8:].median()) >= 0.9 * float(plain[:, 8:].median())
     assert float(masked[:, :8].min()) < 0.8 * float(plain[:, :8].min())  # the unlit sky: x 0.2-0.5 in linear light
     with pytest.raises(ValueError, match="sky"):
         DayToNight.preset("physical", seed=0)(image, sky=sky)

@@ -11,7 +11,8 @@ import torch
 from ._checks import POSITIVE, check_number
 from .functional import night as fn
 from .params import Params
-from .sampling import check_range, uniform
+from ._config import check_range
+from .transforms.samplers import uniform
 from .functional.camera import DEFAULT_CAMERA_HEIGHT, default_intrinsics, flat_ground_depth
 
 _SOURCE_PROBS = torch.tensor([p for p, _, _ in fn.AMBIENT_SOURCES])
