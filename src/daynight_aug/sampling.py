@@ -1,4 +1,4 @@
-"""Samplers shared by the transforms: range validation and the draws of every record.
+"""The draws of every record: uniform, log-uniform, normal, Bernoulli and categorical samples.
 
 Every draw comes from the explicit ``generator`` (``None``: torch's global generator) as integers
 (``torch.randint``, pure integer arithmetic on any device), which become float64 uniforms exactly.
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import itertools
-import math
 
 import numpy as np
 import torch
@@ -21,17 +20,6 @@ from . import portable_math
 
 _GRID_BITS = 52  # k in [0, 2**52): the uniform (2k + 1) 2**-53 is exact in float64
 _GRID_STEP = 2.0 ** -(_GRID_BITS + 1)
-
-
-def check_range(value, name: str, positive: bool = True) -> tuple[float, float]:
-    """Validate a ``(min, max)`` pair: finite, ``min <= max`` and, if ``positive``, ``min > 0``."""
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a (min, max) pair of numbers, got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or not positive)):
-        raise ValueError(f"{name}: expected finite min <= max{' with min > 0' if positive else ''}, got {value!r}")
-    return lo, hi
 
 
 def unit_uniform(shape, generator=None) -> np.ndarray:
