@@ -61,12 +61,19 @@ def cases() -> dict[str, str]:
     batch = torch.stack([photo, photo.flip(-1), photo * 0.8])
     depths = torch.stack([depth, depth.flip(-1), depth])
     keys = torch.tensor([[0, 0], [0, 1], [3, 7]])
+    # up-to-scale depth (the ground fit makes it metric, or falls back), metric depth (the
+    # reflections are rendered) and the level ground of flat_ground
+    scenes = {
+        "nodepth": {},
+        "depth": {"depth": depths, "intrinsics": k},
+        "metric": {"depth": depths, "intrinsics": k, "camera_height": None},
+        "flat": {"flat_ground": True, "intrinsics": k},
+    }
     out = {}
     for preset in PRESETS:
         pipeline = DayToNight.preset(preset, seed=11, bank=blob_bank())
-        for with_depth in (False, True):
-            aux = {"depth": depths, "intrinsics": k} if with_depth else {}
-            name = f"{preset}/{'depth' if with_depth else 'nodepth'}"
+        for scene, aux in scenes.items():
+            name = f"{preset}/{scene}"
             night, params = pipeline(batch, key=keys, return_params=True, **aux)
             out[f"{name}/keys/image"] = _digest(night)
             out[f"{name}/keys/record"] = _record_digest(params)
@@ -87,18 +94,17 @@ def cases() -> dict[str, str]:
         "ing/row-quantize": ImagingNoise(row=True, quantize=True),
     }
     for name, stage in stages.items():
-        for with_depth in (False, True):
-            if name.startswith("ing") and with_depth:
+        for scene, aux in scenes.items():
+            if name.startswith("ing") and scene != "nodepth":
                 continue
-            aux = {"depth": depths, "intrinsics": k} if with_depth else {}
             gen = torch.Generator().manual_seed(9)
             night, params = stage(batch, generator=gen, return_params=True, **aux)
-            tag = f"{name}/{'depth' if with_depth else 'nodepth'}"
+            tag = f"{name}/{scene}"
             out[f"{tag}/image"] = _digest(night)
             out[f"{tag}/record"] = _record_digest(params)
     for dtype in (torch.float64, torch.float16):
         gen = torch.Generator().manual_seed(3)
-        night = DayToNight.preset("physical", seed=2, bank=blob_bank())(batch.to(dtype), key=keys, depth=depths, intrinsics=k)
+        night = DayToNight.preset("physical", seed=2, bank=blob_bank())(batch.to(dtype), key=keys, **scenes["metric"])
         out[f"dtype/{dtype}"] = _digest(night)
     return out
 
