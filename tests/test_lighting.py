@@ -59,34 +59,59 @@ def test_physical_lighting_on_a_real_photo_does_not_flood(motorcycle_half):
 
 
 def checkerboard(h=64, w=128, square=8):
-    """sRGB-encoded checkerboard of 0.03 and 0.7 squares, and the mask of dark-square interiors."""
+    """sRGB-encoded checkerboard of 0.03 and 0.7 squares, and the masks of the dark and bright
+    squares' interiors (2 px in from their edges; all of each square below 8 px)."""
     yy, xx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
     dark = ((yy // square + xx // square) % 2 == 0)
-    inner = ((yy % square) >= 2) & ((yy % square) < square - 2) & ((xx % square) >= 2) & ((xx % square) < square - 2)
+    margin = 2 if square >= 8 else 0
+    inner = ((yy % square) >= margin) & ((yy % square) < square - margin) & ((xx % square) >= margin) & ((xx % square) < square - margin)
     image = torch.where(dark, 0.03, 0.7).expand(1, 3, h, w).contiguous()
     return image, dark & inner, ~dark & inner
 
 
-@pytest.mark.parametrize("lighting", ["physical", "paper"])
-def test_checkerboard_albedo(lighting):
-    image, dark, bright = checkerboard()
-    h, w = image.shape[-2:]
+def reflected_on(images, lighting, shading_scale, h, w):
+    """The reflections (B, 3, H, W) of one light 2 m up and 6 m ahead on a level ground 1.65 m
+    below the camera, on each of ``images`` (list of (1, 3, H, W))."""
     k = default_intrinsics(h, w)
     depth = flat_ground_depth(k, 1.65, 1, (h, w))
-    bp = BrightnessPeak(blob_bank(), lighting=lighting, shading_scale=1.0, k_s=0.0)
-    params = bp.resolve(bp.sample_params(1, gen(3)), image, flat_ground=True)
+    bp = BrightnessPeak(blob_bank(), lighting=lighting, shading_scale=shading_scale, k_s=0.0)
+    params = bp.resolve(bp.sample_params(1, gen(3)), images[0], flat_ground=True)
     params = dataclasses.replace(params, light_position=torch.tensor([[[0.0, -2.0, 6.0]]]).expand_as(params.light_position).contiguous())
-    added = bp.reflections(image, params, bp.light_sources(params, "cpu"), depth, k).sum(1)[0]
+    lights = bp.light_sources(params, "cpu")
+    return [bp.reflections(image, params, lights, depth, k) for image in images], params
+
+
+@pytest.mark.parametrize("square, shading_scale", [(4, 0.5), (4, 1.0), (64, 0.5), (64, 1.0)])
+def test_physical_checkerboard_albedo_is_per_pixel(square, shading_scale):
+    """Issue 18: the dark squares of a 4-px checkerboard got 0.84 of the bright squares'
+    reflected light at the default shading scale (0.36 at 1.0; 64-px squares: 0.02) when the
+    albedo was box-filtered at the shading resolution. Now 0.0015 at each: the albedo ratio
+    (0.03 / 0.7) ** g_f plus the dielectric specular, which no albedo weights."""
+    h, w = 128, 256
+    image, dark, bright = checkerboard(h, w, square)
+    black, white = torch.zeros_like(image), torch.ones_like(image)
+    (added, specular, irradiance), params = reflected_on([image, black, white], "physical", shading_scale, h, w)
+    lit = irradiance.sum(1)[0] > 1e-3 * irradiance.sum(1).max()
+    total = added.sum(1)[0]
+    ratio = total[dark & lit].mean() / total[bright & lit].mean()
+    assert ratio <= 0.25  # the issue's bound (measured: 0.0015)
+    # per pixel, at every square edge too: the diffuse part is the pixel's own albedo times the
+    # irradiance (a white image's diffuse part), the specular part is the black image's
+    rho = image[0, 0] ** params.gamma[0]
+    diffuse, unit = (added - specular)[0], (irradiance - specular)[0]
+    on = lit & (unit.sum(0) > 1e-6)
+    assert torch.allclose(diffuse[:, on], rho[on] * unit[:, on], rtol=1e-4, atol=1e-7)
+
+
+def test_paper_checkerboard_keeps_the_paper_material():
+    # the paper's K_d = k_d I_p / max_c I_p: every grey is the same reflector; compare the
+    # per-pixel ratio to a uniform grey image's, so the falloff cancels
+    image, dark, bright = checkerboard()
+    (added, uniform), _ = reflected_on([image, torch.full_like(image, 0.5)], "paper", 1.0, *image.shape[-2:])
+    added, uniform = added.sum(1)[0], uniform.sum(1)[0]
     lit = added > 1e-3 * added.max()
-    on_dark, on_bright = added[dark & lit].mean(), added[bright & lit].mean()
-    if lighting == "physical":
-        assert on_dark < 0.02 * on_bright  # linear albedo ratio (0.03 / 0.7) ** g_f ~ 1e-3
-    else:
-        # the paper's K_d = k_d I_p / max_c I_p: every grey is the same reflector; compare the
-        # per-pixel ratio to a uniform grey image's, so the falloff cancels
-        uniform = bp.reflections(torch.full_like(image, 0.5), params, bp.light_sources(params, "cpu"), depth, k).sum(1)[0]
-        ratio = added[(dark | bright) & lit] / uniform[(dark | bright) & lit]
-        assert torch.allclose(ratio, torch.ones(()), atol=1e-4)
+    ratio = added[(dark | bright) & lit] / uniform[(dark | bright) & lit]
+    assert torch.allclose(ratio, torch.ones(()), atol=1e-4)
 
 
 def test_street_lamp_pool_falls_off_as_cos3_over_h2():

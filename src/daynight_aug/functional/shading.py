@@ -44,11 +44,17 @@ lamp's own size.
 
 from __future__ import annotations
 
+import math
+
 import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .color import per_sample, safe_pow
+from . import geometry, kernels
+from .color import POW_FLOOR, per_sample, safe_pow
+from .kernels import shading as shading_kernel
+from .kernels.geometry import pinhole_entries
 
 K_D, K_S, SHININESS = 2.0, 5.0, 8.0
 # Normal-incidence Fresnel reflectance of dielectrics (refractive index ~1.5): glass, paint, asphalt.
@@ -90,14 +96,15 @@ def coarse_material(image: torch.Tensor, k_d: float = K_D, k_s: float = K_S) -> 
 
 
 def albedo(linear_image: torch.Tensor) -> torch.Tensor:
-    """Diffuse albedo ``rho`` (B, 3, H, W) in [0, 1] from a *linear* day image (B, 3, H, W).
+    """Diffuse albedo ``rho`` (B, 3, H, W) in [0, 1] from a *linear* day image (B, 3, H, W), per
+    pixel (no filter: a dark tyre beside a bright wall keeps its own albedo).
 
     Assumes the day image is well exposed under even light: a pixel's linear value is its
     albedo times an illumination <= 1, so no surface reflects more than it receives (the paper's
     ``K_d`` instead divides the colour by its maximum channel, which makes a black tyre a 200 %
-    white reflector). The same 3x3 mean as the paper's ``avgpool``.
+    white reflector).
     """
-    return box_mean3(linear_image).clamp(0.0, 1.0)
+    return linear_image.clamp(0.0, 1.0)
 
 
 def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -146,21 +153,61 @@ def phong_reflections(
     light_position : (B, N, 3) light positions ``P_i`` in metres.
     light_rgb : (B, N, 3) light colours ``I_F`` (linear, max 1).
     light_mask : (B, N) bool, which slots hold a light.
-    light_scale : ``s_F`` per sample, (B,) or scalar.
+    light_scale : ``s_F`` per sample (B,) or scalar, or per light (B, N).
 
     Pixels with invalid points or normals get no reflection (0); the output is finite.
     """
     total = torch.zeros_like(diffuse)
     valid = None
+    per_light = isinstance(light_scale, torch.Tensor) and light_scale.ndim == 2
     for i, n, to_light, r, n_dot_l, view, valid in _per_light(points, normals, light_position):
         mirror, _ = _normalise(2 * n_dot_l * n - to_light)
         inv_r2 = 1.0 / r.square().clamp(min=1e-6)
         lit = n_dot_l > 0  # a light behind the surface neither diffuses nor glints
         c1 = n_dot_l.clamp(min=0) * inv_r2
         c2 = safe_pow(_dot(mirror, view).clamp(min=0), shininess, floor=1e-30) * inv_r2 * lit
-        weight = (light_mask[:, i] * per_sample(light_scale, light_mask[:, i].float())).reshape(-1, 1, 1, 1)
+        scale = light_scale[:, i] if per_light else per_sample(light_scale, light_mask[:, i].float())
+        weight = (light_mask[:, i] * scale).reshape(-1, 1, 1, 1)
         total = total + weight * light_rgb[:, i, :, None, None] * (diffuse * c1 + specular * c2)
     return total if valid is None else total * valid
+
+
+def physical_irradiance(
+    points: torch.Tensor,
+    normals: torch.Tensor,
+    light_position: torch.Tensor,
+    light_rgb: torch.Tensor,
+    light_intensity: torch.Tensor,
+    shininess: float = 16.0,
+    specular_f0: float = SPECULAR_F0,
+    min_distance: float = MIN_LIGHT_DISTANCE,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The physical model's two terms summed over lights, each (B, 3, H, W), linear, in white
+    levels of the output: ``(sum_i I_F E (1 - F0), sum_i I_F E F(V . H) (n + 8) / 8 (N . H)^n)``.
+
+    The first is the diffuse part before the albedo: ``rho`` times it is the Lambertian
+    radiance. The second is the dielectric specular radiance, which no albedo weights: the
+    light a dielectric reflects at its surface keeps the light's colour and strength whatever
+    its body colour (Fresnel reflectance of the interface, ``F0 ~ 0.04``; Akenine-Moller et
+    al., *Real-Time Rendering*, 4th ed., Sec. 9.5). Arguments as :func:`physical_reflections`;
+    invalid pixels get 0 in both.
+    """
+    diffuse = torch.zeros_like(points)
+    specular = torch.zeros_like(points)
+    valid = None
+    norm = (shininess + 8.0) / 8.0
+    for i, n, to_light, r, n_dot_l, view, valid in _per_light(points, normals, light_position):
+        irradiance = n_dot_l.clamp(min=0) * light_intensity[:, i].reshape(-1, 1, 1, 1) / r.clamp(min=min_distance).square()
+        half, _ = _normalise(to_light + view)
+        v_dot_h = _dot(view, half).clamp(0.0, 1.0)
+        fresnel = specular_f0 + (1.0 - specular_f0) * safe_pow(1.0 - v_dot_h, 5.0, floor=1e-30)
+        lobe = norm * safe_pow(_dot(n, half).clamp(min=0), shininess, floor=1e-30)
+        received = light_rgb[:, i, :, None, None] * irradiance
+        diffuse = diffuse + received * (1.0 - specular_f0)
+        specular = specular + received * (fresnel * lobe)
+    if valid is None:
+        return diffuse, specular
+    return diffuse * valid, specular * valid
 
 
 def physical_reflections(
@@ -174,7 +221,8 @@ def physical_reflections(
     specular_f0: float = SPECULAR_F0,
     min_distance: float = MIN_LIGHT_DISTANCE,
 ) -> torch.Tensor:
-    """Sum over lights of the physical model's reflected radiance (module docstring), (B, 3, H, W).
+    """Sum over lights of the physical model's reflected radiance (module docstring), (B, 3, H, W):
+    ``rho`` times the diffuse term of :func:`physical_irradiance` plus its specular term.
 
     Parameters
     ----------
@@ -190,18 +238,8 @@ def physical_reflections(
 
     Returns linear radiance in white levels of the output (>= 0, finite); invalid pixels get 0.
     """
-    total = torch.zeros_like(albedo)
-    valid = None
-    norm = (shininess + 8.0) / 8.0
-    for i, n, to_light, r, n_dot_l, view, valid in _per_light(points, normals, light_position):
-        irradiance = n_dot_l.clamp(min=0) * light_intensity[:, i].reshape(-1, 1, 1, 1) / r.clamp(min=min_distance).square()
-        half, _ = _normalise(to_light + view)
-        v_dot_h = _dot(view, half).clamp(0.0, 1.0)
-        fresnel = specular_f0 + (1.0 - specular_f0) * safe_pow(1.0 - v_dot_h, 5.0, floor=1e-30)
-        lobe = norm * safe_pow(_dot(n, half).clamp(min=0), shininess, floor=1e-30)
-        reflectance = (1.0 - specular_f0) * albedo + fresnel * lobe
-        total = total + light_rgb[:, i, :, None, None] * irradiance * reflectance
-    return total if valid is None else total * valid
+    diffuse, specular = physical_irradiance(points, normals, light_position, light_rgb, light_intensity, shininess, specular_f0, min_distance)
+    return diffuse * albedo + specular
 
 
 def upsample(shaded: torch.Tensor, size) -> torch.Tensor:
@@ -218,3 +256,164 @@ def upsample(shaded: torch.Tensor, size) -> torch.Tensor:
     for i in range(b * c):  # OpenCV resizes one image at a time: a few calls per batch
         cv2.resize(planes[i], (size[1], size[0]), dst=target[i], interpolation=cv2.INTER_LINEAR)
     return out.reshape(b, c, *size)
+
+
+LIGHTING_MODELS = ("physical", "paper")
+NORMAL_METHODS = ("exact", "paper")
+
+
+def shading_size(size, shading_scale: float) -> tuple[int, int]:
+    """The shading grid ``(h, w)`` of an image of ``size`` = ``(H, W)`` pixels: each side times
+    ``shading_scale``, rounded, at least 1."""
+    return max(1, round(size[0] * shading_scale)), max(1, round(size[1] * shading_scale))
+
+
+def reflections(
+    image: torch.Tensor,
+    metric_depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    light_position: torch.Tensor,
+    light_rgb: torch.Tensor,
+    light_weight: torch.Tensor,
+    gamma: torch.Tensor,
+    *,
+    lighting: str = "physical",
+    normals: str = "exact",
+    shading_scale: float = 0.5,
+    shininess: float = 16.0,
+    specular_f0: float = SPECULAR_F0,
+    min_distance: float = MIN_LIGHT_DISTANCE,
+    k_d: float = K_D,
+    k_s: float = K_S,
+    add_to: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The reflections of every light on the scene, (B, 3, H, W), shaded at ``shading_scale``.
+
+    The depth is taken at the nearest pixels of the shading grid (:func:`shading_size`), the
+    intrinsics rescaled to it, its points and normals (``normals``: ``"exact"`` or the paper's
+    formula, :func:`~daynight_aug.functional.geometry.depth_to_normals_and_mask`) shaded there
+    and the result upsampled bilinearly and zeroed where the full-resolution depth is invalid.
+
+    * ``lighting="physical"``: the terms of :func:`physical_irradiance` (light intensities
+      ``light_weight`` = ``J``) are shaded and upsampled; then the diffuse term is multiplied by
+      the full-resolution, per-pixel linear albedo ``rho = clamp(image ** gamma, 0, 1)``
+      (:func:`albedo`, no box filter), and the specular term, which a dielectric reflects
+      whatever its albedo, is added as it is. Linear radiance of Eq. 4's space.
+    * ``lighting="paper"``: the paper's coarse material (3x3 avgpool, :func:`coarse_material`)
+      of the image area-averaged to the shading grid and Phong (:func:`phong_reflections`,
+      ``light_weight`` = ``s_F`` per light); in the encoded output, as the paper adds it.
+
+    On CPU, physical lighting with exact normals on float32 tensors without autograd runs as one
+    fused kernel (:mod:`.kernels.shading`) of the same math; the torch ops are the reference,
+    the CUDA path and the fallback (tested equal to relative 5e-5).
+
+    Parameters
+    ----------
+    image : (B, 3, H, W) day image, sRGB-encoded in [0, 1].
+    metric_depth : (B, 1, H, W) z-depth in metres; <= 0, NaN or inf where invalid.
+    intrinsics : (B, 3, 3) camera matrices in pixels of the image.
+    light_position : (B, N, 3) light positions in metres (camera frame).
+    light_rgb : (B, N, 3) light colours ``I_F`` (linear, max 1).
+    light_weight : (B, N) per light, >= 0, 0 where no light (or no reflection): the radiant
+        intensity ``J`` in white level x m^2 (physical) or the paper's ``s_F`` (paper).
+    gamma : (B,) the compositing gamma ``g_f`` that makes the image linear (physical albedo).
+    shading_scale : in (0, 1], the shading grid's size relative to the image.
+    shininess : Phong (paper) or Blinn-Phong (physical) exponent, >= 0.
+    specular_f0, min_distance, k_d, k_s : as :func:`physical_irradiance` and :func:`coarse_material`.
+    add_to : optional (B, 3, H, W) tensor the reflections are added to; where the CPU kernel
+        runs and it is in ``torch.channels_last`` format, in place (and returned).
+    """
+    _check_reflection_inputs(image, metric_depth, intrinsics, light_position, light_rgb, light_weight, gamma, add_to)
+    if lighting not in LIGHTING_MODELS:
+        raise ValueError(f"lighting: expected one of {LIGHTING_MODELS}, got {lighting!r}")
+    if normals not in NORMAL_METHODS:
+        raise ValueError(f"normals: expected one of {NORMAL_METHODS}, got {normals!r}")
+    if not 0.0 < shading_scale <= 1.0:
+        raise ValueError(f"shading_scale: expected a number in (0, 1], got {shading_scale!r}")
+    h, w = image.shape[-2:]
+    small = shading_size((h, w), shading_scale)
+    k_small = intrinsics if small == (h, w) else geometry.resize_intrinsics(intrinsics, (h, w), small)
+    in_place = add_to is None or add_to.is_contiguous(memory_format=torch.channels_last)
+    if lighting == "physical" and normals == "exact" and in_place and kernels.accepts(image, metric_depth):
+        fused = _fused_physical(
+            image, metric_depth, k_small, small, gamma, light_position, light_rgb, light_weight,
+            shininess, specular_f0, min_distance, add_to,
+        )
+        if fused is not None:
+            return fused
+    depth_s, image_s = metric_depth, image
+    if small != (h, w):
+        depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
+        if lighting == "paper":
+            image_s = F.interpolate(image, size=small, mode="area")
+    points = geometry.backproject(depth_s, k_small)
+    # the paper formula's derivatives are per full-resolution pixel: a shading pixel spans
+    # 1 / shading_scale of them (the two axes agree to the rounding of the shading size)
+    per_pixel = (small[0] / h + small[1] / w) / 2
+    normal, valid = geometry.depth_to_normals_and_mask(depth_s, k_small, method=normals, scale=per_pixel)
+    points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
+    if lighting == "paper":
+        diffuse, specular = coarse_material(image_s, k_d, k_s)
+        shaded = phong_reflections(points, normal, diffuse, specular, light_position, light_rgb, light_weight > 0, light_weight, shininess)
+        if small != (h, w):
+            shaded = upsample(shaded, (h, w)) * (torch.isfinite(metric_depth) & (metric_depth > 0))
+    else:
+        terms = torch.cat(physical_irradiance(points, normal, light_position, light_rgb, light_weight, shininess, specular_f0, min_distance), 1)
+        if small != (h, w):
+            terms = upsample(terms, (h, w)) * (torch.isfinite(metric_depth) & (metric_depth > 0))
+        rho = albedo(safe_pow(image, gamma.reshape(-1, 1, 1, 1)))
+        shaded = terms[:, :3] * rho + terms[:, 3:]
+    return shaded if add_to is None else add_to + shaded
+
+
+def _check_reflection_inputs(image, metric_depth, intrinsics, light_position, light_rgb, light_weight, gamma, add_to) -> None:
+    """Shapes of :func:`reflections`' tensors (cheap: no pass over the pixels)."""
+    for name, value in (("image", image), ("metric_depth", metric_depth), ("intrinsics", intrinsics),
+                        ("light_position", light_position), ("light_rgb", light_rgb), ("light_weight", light_weight), ("gamma", gamma)):
+        if not isinstance(value, torch.Tensor):
+            raise TypeError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
+    if image.ndim != 4 or image.shape[1] != 3:
+        raise ValueError(f"image: expected shape (B, 3, H, W), got {tuple(image.shape)}")
+    b, _, h, w = image.shape
+    n = light_weight.shape[1] if light_weight.ndim == 2 else -1
+    expected = {
+        "metric_depth": (metric_depth, (b, 1, h, w)), "intrinsics": (intrinsics, (b, 3, 3)),
+        "light_position": (light_position, (b, n, 3)), "light_rgb": (light_rgb, (b, n, 3)),
+        "light_weight": (light_weight, (b, n)), "gamma": (gamma, (b,)),
+    }
+    if add_to is not None:
+        expected["add_to"] = (add_to, (b, 3, h, w))
+    for name, (value, shape) in expected.items():
+        if tuple(value.shape) != shape:
+            raise ValueError(f"{name}: expected shape {shape} (B = {b} images of {h}x{w}, N light slots), got {tuple(value.shape)}")
+
+
+def _nearest_index(size: int, new_size: int) -> torch.Tensor:
+    """The source index of each of ``new_size`` outputs in ``F.interpolate(mode="nearest")``."""
+    grid = torch.arange(size, dtype=torch.float32).view(1, 1, size)
+    return F.interpolate(grid, size=new_size, mode="nearest").view(new_size).long()
+
+
+def _fused_physical(
+    image, metric_depth, intrinsics, size, gamma, light_position, light_rgb, light_intensity,
+    shininess, specular_f0, min_distance, add_to,
+) -> torch.Tensor | None:
+    """:func:`reflections`' physical lighting by :func:`.kernels.shading.reflections_kernel` on
+    CPU float32 tensors (``intrinsics`` in pixels of the ``size`` shading grid); None if the
+    kernel failed. Returns (B, 3, H, W) in ``torch.channels_last`` memory format (the placed
+    lights' format), or ``add_to`` (channels_last) with the reflections added in place. A kernel
+    fails (None) as it compiles or allocates its buffers, before any write: ``add_to`` is then
+    unchanged."""
+    height, width = image.shape[-2:]
+    out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
+
+    def array(t):
+        return t.float().contiguous().numpy()
+
+    done = kernels.run(
+        shading_kernel.reflections_kernel, array(image), array(metric_depth[:, 0]), _nearest_index(height, size[0]).numpy(),
+        _nearest_index(width, size[1]).numpy(), pinhole_entries(intrinsics), array(gamma), np.float32(POW_FLOOR),
+        array(light_position), array(light_rgb), array(light_intensity), np.float32(shininess), np.float32(specular_f0),
+        np.float32(min_distance), out.permute(0, 2, 3, 1).numpy(),
+    )
+    return out if done else None

@@ -13,9 +13,7 @@ import torch.nn.functional as F
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_parameter, check_probability, check_tensor, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import geometry, kernels, shading
-from ..functional.kernels import shading as shading_kernel
-from ..functional.color import safe_pow
+from ..functional import geometry, shading
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
 from ..sampling import check_range, log_uniform
@@ -507,59 +505,24 @@ class BrightnessPeak(RandomTransform):
     def reflections(self, image, params, lights, metric_depth, intrinsics, add_to=None) -> torch.Tensor:
         """Sum of the reflections of every light, (B, 3, H, W), in the domain the lighting model
         adds them in (physical: Eq. 4's linear space; paper: the encoded output). With
-        ``add_to`` (B, 3, H, W), ``add_to`` plus that sum; where the CPU kernel runs and
-        ``add_to`` is in ``torch.channels_last`` format, added into ``add_to`` in place.
+        ``add_to`` (B, 3, H, W), ``add_to`` plus that sum (in place where the CPU kernel runs
+        and ``add_to`` is ``torch.channels_last``).
 
-        Shaded at ``shading_scale`` of the resolution (nearest-neighbour depth, area-averaged
-        image for the material, intrinsics rescaled), then upsampled bilinearly. Samples whose
-        scale could not be recovered (``params.scale_fallback``) get none. On CPU, physical
-        lighting with exact normals runs as one fused kernel (``functional.kernels.shading``)
-        of the same math; the torch ops are the reference, the CUDA path and the fallback.
+        :func:`functional.shading.reflections <daynight_aug.functional.shading.reflections>`
+        computes them (and picks the fused CPU kernel or the torch path) from this record's
+        lights. Samples whose scale could not be recovered (``params.scale_fallback``) get none.
         """
-        h, w = image.shape[-2:]
-        small = (max(1, round(h * self.shading_scale)), max(1, round(w * self.shading_scale)))
-        k_s = intrinsics if small == (h, w) else geometry.resize_intrinsics(intrinsics, (h, w), small)
         lit = params.light_mask & ~params.scale_fallback[:, None]
         colour = light_colour(lights)[:, None, :].expand(-1, params.light_mask.shape[1], -1)
-        position = params.light_position.to(image)
-        intensity = params.light_intensity.to(image) * lit * self.reflection_gain
-        in_place = add_to is not None and add_to.is_contiguous(memory_format=torch.channels_last)
-        if self._fused_shading_applies(image, metric_depth) and (add_to is None or in_place):
-            fused = shading_kernel.fused_reflections(
-                image, metric_depth, k_s, small, params.gamma.to(image), position, colour, intensity,
-                self.shininess, self.specular_f0, self.min_light_distance, add_to,
-            )
-            if fused is not None:
-                return fused
-        depth_s, image_s = metric_depth, image
-        if small != (h, w):
-            depth_s = F.interpolate(metric_depth, size=small, mode="nearest")
-            image_s = F.interpolate(image, size=small, mode="area")
-        points = geometry.backproject(depth_s, k_s)
-        # the paper formula's derivatives are per full-resolution pixel: a shading pixel spans
-        # 1 / shading_scale of them (the two axes agree to the rounding of the shading size)
-        per_pixel = (small[0] / h + small[1] / w) / 2
-        normals, valid = geometry.depth_to_normals_and_mask(depth_s, k_s, method=self.normals, scale=per_pixel)
-        points = torch.where(valid, points, torch.full((), math.nan, dtype=points.dtype, device=points.device))
-        if self.lighting == "paper":
-            diffuse, specular = shading.coarse_material(image_s, self.k_d, self.k_s)
-            shaded = shading.phong_reflections(
-                points, normals, diffuse, specular, position, colour, lit,
-                params.scale * self.reflection_gain, self.shininess,
-            )
-        else:
-            rho = shading.albedo(safe_pow(image_s, params.gamma.to(image).reshape(-1, 1, 1, 1)))
-            shaded = shading.physical_reflections(
-                points, normals, rho, position, colour, intensity, self.shininess, self.specular_f0, self.min_light_distance,
-            )
-        if small != (h, w):
-            shaded = shading.upsample(shaded, (h, w)) * (torch.isfinite(metric_depth) & (metric_depth > 0))
-        return shaded if add_to is None else add_to + shaded
-
-    def _fused_shading_applies(self, image, metric_depth) -> bool:
-        """Whether :meth:`reflections` may use the fused CPU kernel: physical lighting, exact
-        normals, float32 CPU tensors without autograd, kernels enabled."""
-        return self.lighting == "physical" and self.normals == "exact" and kernels.accepts(image, metric_depth)
+        if self.lighting == "paper":  # s_F per light
+            weight = lit * (params.scale * self.reflection_gain).to(lit.device, torch.float32)[:, None]
+        else:  # J per light
+            weight = params.light_intensity.to(image) * lit * self.reflection_gain
+        return shading.reflections(
+            image, metric_depth, intrinsics, params.light_position.to(image), colour, weight, params.gamma.to(image),
+            lighting=self.lighting, normals=self.normals, shading_scale=self.shading_scale, shininess=self.shininess,
+            specular_f0=self.specular_f0, min_distance=self.min_light_distance, k_d=self.k_d, k_s=self.k_s, add_to=add_to,
+        )
 
     def resolve(self, params, image, depth=None, intrinsics=None, camera_height=1.65, flat_ground=False):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``.

@@ -1,21 +1,23 @@
 """Re-rendered reflections of the physical lighting model fused per sample (numba).
 
 :func:`reflections_kernel` computes, for each sample and in the order of the torch path
-(``BrightnessPeak.reflections`` with ``lighting="physical"``, ``normals="exact"``), at the
-shading resolution ``(h, w)``:
+(:func:`~daynight_aug.functional.shading.reflections` with ``lighting="physical"``,
+``normals="exact"``):
 
-1. the day image area-averaged to ``(h, w)`` (``F.interpolate(mode="area")``) and made linear
-   (``safe_pow(image, g_f)``), then the albedo :func:`~daynight_aug.functional.shading.albedo`
-   (3x3 mean inside the image, clamped to [0, 1]);
-2. the metric depth at the nearest pixels (``F.interpolate(mode="nearest")``; the row and column
-   indices come from torch), back-projected with the rescaled intrinsics, and its exact normals
+1. at the shading resolution ``(h, w)``: the metric depth at the nearest pixels
+   (``F.interpolate(mode="nearest")``; the row and column indices are given), back-projected
+   with the rescaled intrinsics, and its exact normals
    (:func:`~daynight_aug.functional.geometry.depth_to_normals_and_mask`: central differences,
    one-sided next to invalid pixels and at borders, oriented toward the camera);
-3. every light's reflected radiance (:func:`~daynight_aug.functional.shading.physical_reflections`);
+2. every light's diffuse irradiance and specular radiance, summed over lights
+   (:func:`~daynight_aug.functional.shading.physical_irradiance`);
+3. both upsampled bilinearly to the image (``align_corners=False``), the diffuse part times the
+   full-resolution linear albedo (``clamp(max(image, floor) ** g_f, 0, 1)`` per pixel), plus the
+   specular part, zeroed where the full-resolution depth is invalid.
 
-then the sum is upsampled bilinearly to the image (``align_corners=False``) and zeroed where the
-full-resolution depth is invalid. Powers go through the vectorised ``log``/``exp`` of
-:mod:`.fastmath` row by row; the Fresnel power ``(1 - V.H)^5`` is multiplied out. All float32.
+Powers go through the vectorised ``log``/``exp`` of :mod:`.fastmath` row by row; the Fresnel
+power ``(1 - V.H)^5`` is multiplied out. All float32. Only numpy and numba: the torch-side
+preparation is ``functional.shading``'s.
 """
 
 from __future__ import annotations
@@ -23,72 +25,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
-from ..color import POW_FLOOR
-from . import jit, run
-from .geometry import pinhole_entries
+from . import jit
 from .fastmath import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
-_ALBEDO_FLOOR = np.float32(POW_FLOOR)  # the torch path's safe_pow of the image
 _LOBE_FLOOR = np.float32(1e-30)  # the floor of the torch path's safe_pow of the lobe
-
-
-@jit(error_model="numpy")
-def albedo_(image, gamma, albedo, plane, sums, row, scratch, starts, ends):
-    """``albedo`` (3, h, w) of one sample's ``image`` (3, H, W): the mean over each shading
-    pixel's window (adaptive average pooling's windows) to the power ``gamma``, then the 3x3
-    mean inside the image (rows, then columns), clamped to [0, 1]. ``plane`` (3, h, w),
-    ``sums`` (W,), ``row``, ``scratch`` (w,) and ``starts``, ``ends`` (w,) int64 are scratch."""
-    channels, height, width = image.shape
-    h, w = albedo.shape[1:]
-    for x in range(w):
-        starts[x], ends[x] = (x * width) // w, ((x + 1) * width + w - 1) // w
-    for c in range(channels):
-        for y in range(h):
-            y0, y1 = (y * height) // h, ((y + 1) * height + h - 1) // h
-            first = image[c, y0]
-            for x in range(width):
-                sums[x] = first[x]
-            for yy in range(y0 + 1, y1):
-                line = image[c, yy]
-                for x in range(width):
-                    sums[x] += line[x]
-            for x in range(w):
-                total = sums[starts[x]]
-                for xx in range(starts[x] + 1, ends[x]):
-                    total += sums[xx]
-                row[x] = total / np.float32((y1 - y0) * (ends[x] - starts[x]))
-            power_(row, gamma, _ALBEDO_FLOOR, scratch, albedo[c, y])
-    three, zero, one = np.float32(3.0), np.float32(0.0), np.float32(1.0)
-    for c in range(channels):
-        for y in range(h):
-            line, out = albedo[c, y], plane[c, y]
-            for x in range(1, w - 1):
-                out[x] = (line[x] + line[x - 1] + line[x + 1]) / three
-            if w == 1:
-                out[0] = line[0]
-            else:  # the ends have one neighbour
-                out[0] = (line[0] + line[1]) / np.float32(2.0)
-                out[w - 1] = (line[w - 1] + line[w - 2]) / np.float32(2.0)
-        for y in range(h):
-            out, centre = albedo[c, y], plane[c, y]
-            if h == 1:
-                for x in range(w):
-                    out[x] = min(max(centre[x], zero), one)
-                continue
-            above, below = plane[c, max(y - 1, 0)], plane[c, min(y + 1, h - 1)]
-            if y == 0:
-                for x in range(w):
-                    out[x] = min(max((centre[x] + below[x]) / np.float32(2.0), zero), one)
-            elif y == h - 1:
-                for x in range(w):
-                    out[x] = min(max((centre[x] + above[x]) / np.float32(2.0), zero), one)
-            else:
-                for x in range(w):
-                    out[x] = min(max((centre[x] + above[x] + below[x]) / three, zero), one)
 
 
 @jit(error_model="numpy")
@@ -148,10 +90,11 @@ def points_and_normals_(depth, rows, cols, k, points, has, normals, valid):
 
 
 @jit(error_model="numpy")
-def shade_(points, normals, valid, albedo, position, rgb, intensity, shininess, f0, min_distance, shaded, buffers):
-    """``shaded`` (3, h, w) = sum over lights of the physical model's radiance, times ``valid``;
-    ``position``, ``rgb`` (N, 3), ``intensity`` (N,) of one sample, ``points`` with the border of
-    :func:`points_and_normals_`, ``buffers`` (8, w) scratch."""
+def shade_(points, normals, valid, position, rgb, intensity, shininess, f0, min_distance, shaded, buffers):
+    """``shaded`` (6, h, w): the diffuse irradiance times ``1 - f0`` (0-2) and the specular
+    radiance (3-5) summed over lights, times ``valid``; ``position``, ``rgb`` (N, 3),
+    ``intensity`` (N,) of one sample, ``points`` with the border of :func:`points_and_normals_`,
+    ``buffers`` (8, w) scratch."""
     h, w = valid.shape
     lobe_norm = (shininess + np.float32(8.0)) / np.float32(8.0)
     zero, one = np.float32(0.0), np.float32(1.0)
@@ -184,14 +127,16 @@ def shade_(points, normals, valid, albedo, position, rgb, intensity, shininess, 
                 base[x] = max(nx[x] * hx + ny[x] * hy + nz[x] * hz, _LOBE_FLOOR)
             power_(base, shininess, _LOBE_FLOOR, scratch, lobe)
             for c in range(3):
-                out, rho, colour = shaded[c, y], albedo[c, y], rgb[i, c]
+                diffuse, specular, colour = shaded[c, y], shaded[3 + c, y], rgb[i, c]
                 for x in range(w):
-                    out[x] += colour * irradiance[x] * ((one - f0) * rho[x] + fresnel[x] * (lobe_norm * lobe[x]))
+                    received = colour * irradiance[x]
+                    diffuse[x] += received * (one - f0)
+                    specular[x] += received * (fresnel[x] * (lobe_norm * lobe[x]))
 
 
 @jit(error_model="numpy")
 def _interpolate_rows(shaded, source, x0, x1, wx, target):
-    """``target`` (3, W) = row ``source`` of ``shaded`` (3, h, w) interpolated along x."""
+    """``target`` (C, W) = row ``source`` of ``shaded`` (C, h, w) interpolated along x."""
     one = np.float32(1.0)
     for c in range(target.shape[0]):
         line, out = shaded[c, source], target[c]
@@ -201,17 +146,19 @@ def _interpolate_rows(shaded, source, x0, x1, wx, target):
 
 @jit(error_model="numpy")
 def _copy_rows(source, target):
-    """``target[:] = source`` for (3, W) rows (a loop: numba compiles it faster than a slice)."""
+    """``target[:] = source`` for (C, W) rows (a loop: numba compiles it faster than a slice)."""
     for c in range(target.shape[0]):
         for x in range(target.shape[1]):
             target[c, x] = source[c, x]
 
 
 @jit(error_model="numpy")
-def upsample_masked_(shaded, depth, out, columns):
-    """``out`` (H, W, 3), channels last, plus ``shaded`` (3, h, w) upsampled bilinearly
-    (``align_corners=False``), 0 where ``depth`` (H, W) is invalid; ``columns`` (2, 3, W)
-    scratch: the two source rows interpolated along x."""
+def upsample_masked_(shaded, image, gamma, floor, depth, out, columns, albedo, scratch):
+    """``out`` (H, W, 3), channels last, plus the reflections of one sample: ``shaded`` (6, h, w)
+    of :func:`shade_` upsampled bilinearly (``align_corners=False``), its diffuse part times the
+    albedo ``clamp(max(image, floor) ** gamma, 0, 1)`` of ``image`` (3, H, W) sRGB, plus its
+    specular part; 0 where ``depth`` (H, W) is invalid. Scratch: ``columns`` (2, 6, W), the two
+    source rows interpolated along x; ``albedo`` (3, W) and ``scratch`` (W,)."""
     _, h, w = shaded.shape
     height, width, channels = out.shape
     scale_y, scale_x = np.float32(h / height), np.float32(w / width)
@@ -239,80 +186,38 @@ def upsample_masked_(shaded, depth, out, columns):
         if held_bottom != y1:
             _interpolate_rows(shaded, y1, x0, x1, wx, columns[1])
             held_bottom = y1
+        for c in range(channels):
+            power_(image[c, y], gamma, floor, scratch, albedo[c])
         mask, target = depth[y], out[y].reshape(-1)
-        top_r, top_g, top_b = columns[0, 0], columns[0, 1], columns[0, 2]
-        bottom_r, bottom_g, bottom_b = columns[1, 0], columns[1, 1], columns[1, 2]
+        top, bottom = columns[0], columns[1]
         for x in range(width):  # the three channels of a pixel side by side
             keep = mask[x] > 0 and mask[x] < np.inf
-            red = (one - wy) * top_r[x] + wy * bottom_r[x]
-            green = (one - wy) * top_g[x] + wy * bottom_g[x]
-            blue = (one - wy) * top_b[x] + wy * bottom_b[x]
-            target[3 * x] += red if keep else zero
-            target[3 * x + 1] += green if keep else zero
-            target[3 * x + 2] += blue if keep else zero
+            for c in range(3):
+                rho = min(max(albedo[c, x], zero), one)
+                diffuse = (one - wy) * top[c, x] + wy * bottom[c, x]
+                specular = (one - wy) * top[3 + c, x] + wy * bottom[3 + c, x]
+                target[3 * x + c] += diffuse * rho + specular if keep else zero
 
 
 @jit(error_model="numpy")
-def reflections_kernel(image, depth, rows, cols, k, gamma, position, rgb, intensity, shininess, f0, min_distance, out):
-    """The module's chain for a batch: ``image`` (B, 3, H, W), ``depth`` (B, H, W) metric,
+def reflections_kernel(image, depth, rows, cols, k, gamma, floor, position, rgb, intensity, shininess, f0, min_distance, out):
+    """The module's chain for a batch: ``image`` (B, 3, H, W) sRGB, ``depth`` (B, H, W) metric,
     ``rows`` (h,) and ``cols`` (w,) int64 nearest-pixel indices, ``k`` (B, 5) shading-grid
-    intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,), ``position`` and ``rgb`` (B, N, 3),
-    ``intensity`` (B, N); adds the reflections to ``out`` (B, H, W, 3), channels last (the
-    layout of the placed lights they are added to)."""
+    intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,) and ``floor`` the albedo's power and its
+    floor, ``position`` and ``rgb`` (B, N, 3), ``intensity`` (B, N); adds the reflections to
+    ``out`` (B, H, W, 3), channels last (the layout of the placed lights they are added to)."""
     batch, channels, height, width = image.shape
     h, w = rows.size, cols.size
-    plane = np.empty((3, h, w), np.float32)
-    albedo = np.empty((3, h, w), np.float32)
     points = np.empty((3, h + 2, w + 2), np.float32)
     has = np.empty((h + 2, w + 2), np.float32)
     normals = np.empty((3, h, w), np.float32)
     valid = np.empty((h, w), np.float32)
-    shaded = np.empty((3, h, w), np.float32)
-    sums = np.empty(width, np.float32)
+    shaded = np.empty((6, h, w), np.float32)
     buffers = np.empty((8, w), np.float32)
-    starts, ends = np.empty(w, np.int64), np.empty(w, np.int64)
-    columns = np.empty((2, channels, width), np.float32)
+    columns = np.empty((2, 6, width), np.float32)
+    albedo = np.empty((channels, width), np.float32)
+    scratch = np.empty(width, np.float32)
     for b in range(batch):
-        albedo_(image[b], gamma[b], albedo, plane, sums, buffers[0], buffers[1], starts, ends)
         points_and_normals_(depth[b], rows, cols, k[b], points, has, normals, valid)
-        shade_(points, normals, valid, albedo, position[b], rgb[b], intensity[b], shininess, f0, min_distance, shaded, buffers)
-        upsample_masked_(shaded, depth[b], out[b], columns)
-
-
-def nearest_index(size: int, new_size: int) -> torch.Tensor:
-    """The source index of each of ``new_size`` outputs in ``F.interpolate(mode="nearest")``."""
-    grid = torch.arange(size, dtype=torch.float32).view(1, 1, size)
-    return F.interpolate(grid, size=new_size, mode="nearest").view(new_size).long()
-
-
-def fused_reflections(
-    image: torch.Tensor, metric_depth: torch.Tensor, intrinsics: torch.Tensor, size, gamma: torch.Tensor,
-    light_position: torch.Tensor, light_rgb: torch.Tensor, light_intensity: torch.Tensor,
-    shininess: float, specular_f0: float, min_distance: float, add_to: torch.Tensor | None = None,
-) -> torch.Tensor | None:
-    """:func:`reflections_kernel` on CPU float32 tensors; None if the kernel failed.
-
-    ``image`` (B, 3, H, W) sRGB, ``metric_depth`` (B, 1, H, W) metres, ``intrinsics`` (B, 3, 3)
-    in pixels of the ``size`` = (h, w) shading grid, ``gamma`` (B,) the compositing gamma,
-    ``light_position`` (B, N, 3) metres, ``light_rgb`` (B, N, 3), ``light_intensity`` (B, N)
-    white level x m^2 (0: no light). Returns (B, 3, H, W) linear radiance in
-    ``torch.channels_last`` memory format (the placed lights' format). ``add_to``: a float32
-    (B, 3, H, W) ``torch.channels_last`` tensor the reflections are added to in place (the
-    placed lights: no separate sum) and which is returned. A kernel fails (None) as it compiles
-    or allocates its buffers, before any write: ``add_to`` is then unchanged.
-    """
-    height, width = image.shape[-2:]
-    out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
-    if not out.is_contiguous(memory_format=torch.channels_last) or out.shape != image.shape:
-        raise ValueError(f"add_to: expected a channels_last tensor of shape {tuple(image.shape)}")
-
-    def array(t):
-        return t.float().contiguous().numpy()
-
-    done = run(
-        reflections_kernel, array(image), array(metric_depth[:, 0]), nearest_index(height, size[0]).numpy(),
-        nearest_index(width, size[1]).numpy(), pinhole_entries(intrinsics), array(gamma), array(light_position), array(light_rgb),
-        array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance),
-        out.permute(0, 2, 3, 1).numpy(),
-    )
-    return out if done else None
+        shade_(points, normals, valid, position[b], rgb[b], intensity[b], shininess, f0, min_distance, shaded, buffers)
+        upsample_masked_(shaded, image[b], gamma[b], floor, depth[b], out[b], columns, albedo, scratch)
