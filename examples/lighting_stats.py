@@ -8,17 +8,25 @@ Scikit-image's Middlebury "motorcycle" with its real stereo depth (metric, so
 * mean luminance of the output against the day photo's;
 * falloff: the mean reflected light on surfaces within 1 m of a light against beyond 3 m.
 
+Then the albedo check of issue 18: a checkerboard of dark (0.03) and bright (0.7) squares of 4
+and 64 px on a level ground 1.65 m below the camera, one light 2 m up and 6 m ahead, at
+``shading_scale`` 0.5 (the default) and 1.0: the mean reflected light on the dark squares over
+that on the bright ones, where the light reaches (physical lighting: about the albedo ratio
+``(0.03 / 0.7) ** g_f`` ~ 0.001; the paper's material makes every grey the same reflector).
+
 Run: ``python examples/lighting_stats.py [--keys 50] [--lighting physical|paper] [--bank blob|procedural]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import torch
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.functional import geometry
+from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
 from daynight_aug.functional.flare import LUMA
 from daynight_aug.io import default_depth, default_photo
 
@@ -64,6 +72,23 @@ def stats(bpg: BrightnessPeak, keys: int, scale: float = 1.0) -> dict:
     }
 
 
+def checkerboard_ratio(bpg: BrightnessPeak, square: int, height: int = 128, width: int = 256) -> float:
+    """Mean reflected light on the dark squares over the bright squares' (module docstring)."""
+    yy, xx = torch.meshgrid(torch.arange(height), torch.arange(width), indexing="ij")
+    dark = (yy // square + xx // square) % 2 == 0
+    image = torch.where(dark, 0.03, 0.7).expand(1, 3, height, width).contiguous()
+    k = default_intrinsics(height, width)
+    depth = flat_ground_depth(k, 1.65, 1, (height, width))
+    params = bpg.resolve(bpg.sample_params(1, torch.Generator().manual_seed(3)), image, flat_ground=True)
+    position = torch.tensor([[[0.0, -2.0, 6.0]]]).expand_as(params.light_position).contiguous()
+    params = dataclasses.replace(params, light_position=position)
+    lights = bpg.light_sources(params, image.device)
+    reflected = bpg.reflections(image, params, lights, depth, k).sum(1)[0]
+    grey = bpg.reflections(torch.full_like(image, 0.5), params, lights, depth, k).sum(1)[0]
+    lit = grey > 1e-3 * grey.max()  # where the light reaches, whatever the albedo
+    return float(reflected[dark & lit].mean() / reflected[~dark & lit].mean())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keys", type=int, default=50)
@@ -85,6 +110,10 @@ def main() -> None:
         bank = ProceduralBank()
     for name, value in stats(BrightnessPeak(bank, lighting=args.lighting), args.keys, args.scale).items():
         print(f"{name:>24}: {value:.4f}")
+    for square in (4, 64):
+        for shading_scale in (0.5, 1.0):
+            ratio = checkerboard_ratio(BrightnessPeak(bank, lighting=args.lighting, shading_scale=shading_scale), square)
+            print(f"{f'dark/bright {square} px, scale {shading_scale}':>24}: {ratio:.4f}")
 
 
 if __name__ == "__main__":

@@ -126,3 +126,31 @@ def test_upsample_on_cpu_equals_bilinear_interpolation(size, new_size):
     upsample(grad, new_size).sum().backward()  # autograd: the torch path
     assert torch.isfinite(grad.grad).all()
     assert torch.equal(upsample(x.double(), new_size), F.interpolate(x.double(), size=new_size, mode="bilinear", align_corners=False))
+
+
+def test_reflections_refuses_bad_inputs_naming_them():
+    from daynight_aug.functional.shading import reflections
+
+    image, depth = torch.rand(1, 3, 8, 12), torch.full((1, 1, 8, 12), 5.0)
+    k = torch.tensor([[[10.0, 0, 6], [0, 10.0, 4], [0, 0, 1]]])
+    lights = (torch.zeros(1, 2, 3), torch.ones(1, 2, 3), torch.ones(1, 2), torch.full((1,), 2.2))
+    out = reflections(image, depth, k, *lights)
+    assert out.shape == image.shape and torch.isfinite(out).all()
+    with pytest.raises(ValueError, match=r"metric_depth: expected shape \(1, 1, 8, 12\).*got \(1, 8, 12\)"):
+        reflections(image, depth[0], k, *lights)
+    with pytest.raises(ValueError, match=r"light_rgb: expected shape \(1, 2, 3\).*got \(1, 3, 3\)"):
+        reflections(image, depth, k, lights[0], torch.ones(1, 3, 3), *lights[2:])
+    with pytest.raises(ValueError, match=r"gamma: expected shape \(1,\)"):
+        reflections(image, depth, k, *lights[:3], torch.tensor(2.2))
+    with pytest.raises(TypeError, match="intrinsics: expected a torch.Tensor, got list"):
+        reflections(image, depth, k.tolist(), *lights)
+    with pytest.raises(ValueError, match=r"lighting: expected one of \('physical', 'paper'\), got 'phong'"):
+        reflections(image, depth, k, *lights, lighting="phong")
+    with pytest.raises(ValueError, match="normals: expected one of"):
+        reflections(image, depth, k, *lights, normals="sobel")
+    with pytest.raises(ValueError, match=r"shading_scale: expected a number in \(0, 1\], got 0"):
+        reflections(image, depth, k, *lights, shading_scale=0)
+    with pytest.raises(ValueError, match=r"shading_scale: expected a number in \(0, 1\], got '0.5'"):
+        reflections(image, depth, k, *lights, shading_scale="0.5")
+    with pytest.raises(ValueError, match=r"add_to: expected shape \(1, 3, 8, 12\)"):
+        reflections(image, depth, k, *lights, add_to=torch.zeros(1, 3, 8, 8))

@@ -1,5 +1,5 @@
-"""The fused CPU kernel of the physical reflections (functional.kernels.shading) against the torch
-path it replaces on CPU: the same images to max |diff| <= 1e-4 and >= 99.9 % identical 8-bit
+"""The fused CPU kernel of the physical reflections (functional.kernels.shading, picked by
+functional.shading.reflections) against the torch path it replaces on CPU: the same images to max |diff| <= 1e-4 and >= 99.9 % identical 8-bit
 values, where it applies, and the fallbacks."""
 
 import concurrent.futures
@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak
-from daynight_aug.functional import geometry, kernels
+from daynight_aug.functional import geometry, kernels, shading
 from daynight_aug.functional.kernels import shading as shading_kernel
 from daynight_aug.io import default_depth, default_photo
 from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
@@ -162,3 +162,35 @@ def test_fallback_without_numba_and_after_a_failing_kernel(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert torch.equal(bp.apply(image, params, **aux), reference)
+
+
+def physical_inputs(b=2, h=40, w=96):
+    """A road with holes under a high-contrast image (4-px squares of 0.03 and 0.7 with noise:
+    per-pixel albedo matters) and two lights per image, one slot empty in the second."""
+    _, depth, k = road(b, h, w)
+    yy, xx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    board = torch.where((yy // 4 + xx // 4) % 2 == 0, 0.03, 0.7)
+    image = (board + 0.05 * torch.rand(b, 3, h, w, generator=gen(13))).clamp(0, 1)
+    position = torch.tensor([[[0.0, -1.0, 6.0], [2.0, 1.0, 9.0]], [[-1.0, 0.5, 5.0], [0.0, 0.0, 1.0]]])[:b]
+    rgb = torch.tensor([[1.0, 0.8, 0.5], [0.6, 0.7, 1.0]]).expand(b, 2, 3).contiguous()
+    intensity = torch.tensor([[12.0, 30.0], [20.0, 0.0]])[:b]
+    return image, depth, k, position, rgb, intensity, torch.tensor([2.2, 1.8])[:b]
+
+
+@pytest.mark.parametrize("shading_scale", [0.5, 0.37, 1.0])
+def test_functional_reflections_kernel_equals_torch_path_with_per_pixel_albedo(shading_scale, monkeypatch):
+    image, depth, k, position, rgb, intensity, gamma = physical_inputs()
+    options = dict(shading_scale=shading_scale, shininess=16.0)
+    calls = calls_to_kernel(monkeypatch)
+    fused = shading.reflections(image, depth, k, position, rgb, intensity, gamma, **options)
+    reference = torch_path(monkeypatch, shading.reflections, image, depth, k, position, rgb, intensity, gamma, **options)
+    assert calls == [1] and fused.is_contiguous(memory_format=torch.channels_last)
+    assert fused.max() > 0.01 and ((fused - reference).abs() <= 5e-5 * (1 + reference.abs())).all()
+    # added in place into a channels_last tensor; a contiguous one gets a new sum (torch path)
+    base = torch.rand(image.shape, generator=gen(14)).contiguous(memory_format=torch.channels_last)
+    into = base.clone(memory_format=torch.channels_last)
+    assert shading.reflections(image, depth, k, position, rgb, intensity, gamma, add_to=into, **options) is into
+    assert ((into - (base + reference)).abs() <= 5e-5 * (1 + reference.abs())).all()
+    plain = base.contiguous()
+    summed = shading.reflections(image, depth, k, position, rgb, intensity, gamma, add_to=plain, **options)
+    assert torch.equal(plain, base) and ((summed - (base + reference)).abs() <= 5e-5 * (1 + reference.abs())).all()

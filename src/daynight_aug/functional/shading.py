@@ -1,9 +1,12 @@
 """Re-rendered reflections of the placed lights: two lighting models.
 
-``"paper"`` lighting: the paper's coarse material and Phong shading (:func:`coarse_material`,
-:func:`phong_reflections`). ``"physical"`` lighting: albedo from the linear day image and a
-point light of stated intensity on a Lambertian + dielectric-specular surface
-(:func:`albedo`, :func:`physical_reflections`).
+:func:`reflections` is the public op the transforms call: it shades a scene's depth at a
+coarser grid with either model and picks the fused CPU kernel (:mod:`.kernels.shading`) or the
+torch path. ``"paper"`` lighting: the paper's coarse material and Phong shading
+(:func:`coarse_material`, :func:`phong_reflections`). ``"physical"`` lighting: albedo from the
+linear day image, per pixel, and a point light of stated intensity on a Lambertian +
+dielectric-specular surface (:func:`albedo`, :func:`physical_irradiance`,
+:func:`physical_reflections`).
 
 Paper (Yang et al., IJCAI 2024), appendix "Details of Re-rendering":
 
@@ -40,11 +43,20 @@ Sec. 9.8: ``(n + 8) / (8 pi)``; the ``pi`` is folded into the unit of ``J``). En
 conserved: the diffuse and specular parts together reflect at most what a surface receives.
 ``r_min`` (0.5 m by default) keeps a surface from ever being closer to a light's centre than a
 lamp's own size.
+
+Only the diffuse term is albedo-weighted: a dielectric's specular reflection happens at its
+surface (Fresnel), so a black tyre and a white wall of the same gloss glint alike, while the
+tyre's body reflects ``rho`` ~ 0.001 of the light it receives. :func:`reflections` therefore
+shades the two terms without the albedo at the shading resolution (``E (1 - F0)`` and
+``E F lobe``), upsamples them, and multiplies the diffuse one by the full-resolution albedo of
+each pixel: reflections keep the texture of the day image at full resolution, where a filtered
+albedo would give a fine dark pattern the light of its bright neighbours.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 
 import cv2
 import numpy as np
@@ -328,7 +340,7 @@ def reflections(
         raise ValueError(f"lighting: expected one of {LIGHTING_MODELS}, got {lighting!r}")
     if normals not in NORMAL_METHODS:
         raise ValueError(f"normals: expected one of {NORMAL_METHODS}, got {normals!r}")
-    if not 0.0 < shading_scale <= 1.0:
+    if isinstance(shading_scale, bool) or not isinstance(shading_scale, numbers.Real) or not 0.0 < shading_scale <= 1.0:
         raise ValueError(f"shading_scale: expected a number in (0, 1], got {shading_scale!r}")
     h, w = image.shape[-2:]
     small = shading_size((h, w), shading_scale)
