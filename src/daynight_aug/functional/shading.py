@@ -59,14 +59,11 @@ import math
 import numbers
 
 import cv2
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import geometry, kernels
-from .color import POW_FLOOR, per_sample, safe_pow
-from .kernels import shading as shading_kernel
-from .kernels.geometry import pinhole_entries
+from . import cpu, geometry
+from .color import per_sample, safe_pow
 
 K_D, K_S, SHININESS = 2.0, 5.0, 8.0
 # Normal-incidence Fresnel reflectance of dielectrics (refractive index ~1.5): glass, paint, asphalt.
@@ -316,8 +313,9 @@ def reflections(
       ``light_weight`` = ``s_F`` per light); in the encoded output, as the paper adds it.
 
     On CPU, physical lighting with exact normals on float32 tensors without autograd runs as one
-    fused kernel (:mod:`.kernels.shading`) of the same math; the torch ops are the reference,
-    the CUDA path and the fallback (tested equal to relative 5e-5).
+    fused kernel (:mod:`.kernels.shading`, through :func:`.cpu.reflections`) of the same math;
+    the torch ops are the reference, the CUDA path and the fallback (tested equal to relative
+    5e-5).
 
     Parameters
     ----------
@@ -346,8 +344,8 @@ def reflections(
     small = shading_size((h, w), shading_scale)
     k_small = intrinsics if small == (h, w) else geometry.resize_intrinsics(intrinsics, (h, w), small)
     in_place = add_to is None or add_to.is_contiguous(memory_format=torch.channels_last)
-    if lighting == "physical" and normals == "exact" and in_place and kernels.accepts(image, metric_depth):
-        fused = _fused_physical(
+    if lighting == "physical" and normals == "exact" and in_place and cpu.accepts(image, metric_depth):
+        fused = cpu.reflections(
             image, metric_depth, k_small, small, gamma, light_position, light_rgb, light_weight,
             shininess, specular_f0, min_distance, add_to,
         )
@@ -399,33 +397,3 @@ def _check_reflection_inputs(image, metric_depth, intrinsics, light_position, li
         if tuple(value.shape) != shape:
             raise ValueError(f"{name}: expected shape {shape} (B = {b} images of {h}x{w}, N light slots), got {tuple(value.shape)}")
 
-
-def _nearest_index(size: int, new_size: int) -> torch.Tensor:
-    """The source index of each of ``new_size`` outputs in ``F.interpolate(mode="nearest")``."""
-    grid = torch.arange(size, dtype=torch.float32).view(1, 1, size)
-    return F.interpolate(grid, size=new_size, mode="nearest").view(new_size).long()
-
-
-def _fused_physical(
-    image, metric_depth, intrinsics, size, gamma, light_position, light_rgb, light_intensity,
-    shininess, specular_f0, min_distance, add_to,
-) -> torch.Tensor | None:
-    """:func:`reflections`' physical lighting by :func:`.kernels.shading.reflections_kernel` on
-    CPU float32 tensors (``intrinsics`` in pixels of the ``size`` shading grid); None if the
-    kernel failed. Returns (B, 3, H, W) in ``torch.channels_last`` memory format (the placed
-    lights' format), or ``add_to`` (channels_last) with the reflections added in place. A kernel
-    fails (None) as it compiles or allocates its buffers, before any write: ``add_to`` is then
-    unchanged."""
-    height, width = image.shape[-2:]
-    out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
-
-    def array(t):
-        return t.float().contiguous().numpy()
-
-    done = kernels.run(
-        shading_kernel.reflections_kernel, array(image), array(metric_depth[:, 0]), _nearest_index(height, size[0]).numpy(),
-        _nearest_index(width, size[1]).numpy(), pinhole_entries(intrinsics), array(gamma), np.float32(POW_FLOOR),
-        array(light_position), array(light_rgb), array(light_intensity), np.float32(shininess), np.float32(specular_f0),
-        np.float32(min_distance), out.permute(0, 2, 3, 1).numpy(),
-    )
-    return out if done else None

@@ -12,12 +12,12 @@
 2. every light's diffuse irradiance and specular radiance, summed over lights
    (:func:`~daynight_aug.functional.shading.physical_irradiance`);
 3. both upsampled bilinearly to the image (``align_corners=False``), the diffuse part times the
-   full-resolution linear albedo (``clamp(max(image, floor) ** g_f, 0, 1)`` per pixel), plus the
+   full-resolution linear albedo (``clamp(max(image, POW_FLOOR) ** g_f, 0, 1)`` per pixel), plus the
    specular part, zeroed where the full-resolution depth is invalid.
 
 Powers go through the vectorised ``log``/``exp`` of :mod:`.fastmath` row by row; the Fresnel
-power ``(1 - V.H)^5`` is multiplied out. All float32. Only numpy and numba: the torch-side
-preparation is ``functional.shading``'s.
+power ``(1 - V.H)^5`` is multiplied out. All float32. Only numpy, numba and
+:mod:`daynight_aug.constants`: :func:`daynight_aug.functional.cpu.reflections` hands it tensors.
 """
 
 from __future__ import annotations
@@ -26,10 +26,12 @@ import math
 
 import numpy as np
 
+from ...constants import POW_FLOOR
 from . import jit
 from .fastmath import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
+_ALBEDO_FLOOR = np.float32(POW_FLOOR)  # the torch path's safe_pow of the image
 _LOBE_FLOOR = np.float32(1e-30)  # the floor of the torch path's safe_pow of the lobe
 
 
@@ -153,10 +155,10 @@ def _copy_rows(source, target):
 
 
 @jit(error_model="numpy")
-def upsample_masked_(shaded, image, gamma, floor, depth, out, columns, albedo, scratch):
+def upsample_masked_(shaded, image, gamma, depth, out, columns, albedo, scratch):
     """``out`` (H, W, 3), channels last, plus the reflections of one sample: ``shaded`` (6, h, w)
     of :func:`shade_` upsampled bilinearly (``align_corners=False``), its diffuse part times the
-    albedo ``clamp(max(image, floor) ** gamma, 0, 1)`` of ``image`` (3, H, W) sRGB, plus its
+    albedo ``clamp(max(image, POW_FLOOR) ** gamma, 0, 1)`` of ``image`` (3, H, W) sRGB, plus its
     specular part; 0 where ``depth`` (H, W) is invalid. Scratch: ``columns`` (2, 6, W), the two
     source rows interpolated along x; ``albedo`` (3, W) and ``scratch`` (W,)."""
     _, h, w = shaded.shape
@@ -187,7 +189,7 @@ def upsample_masked_(shaded, image, gamma, floor, depth, out, columns, albedo, s
             _interpolate_rows(shaded, y1, x0, x1, wx, columns[1])
             held_bottom = y1
         for c in range(channels):
-            power_(image[c, y], gamma, floor, scratch, albedo[c])
+            power_(image[c, y], gamma, _ALBEDO_FLOOR, scratch, albedo[c])
         mask, target = depth[y], out[y].reshape(-1)
         top, bottom = columns[0], columns[1]
         for x in range(width):  # the three channels of a pixel side by side
@@ -200,11 +202,10 @@ def upsample_masked_(shaded, image, gamma, floor, depth, out, columns, albedo, s
 
 
 @jit(error_model="numpy")
-def reflections_kernel(image, depth, rows, cols, k, gamma, floor, position, rgb, intensity, shininess, f0, min_distance, out):
+def reflections_kernel(image, depth, rows, cols, k, gamma, position, rgb, intensity, shininess, f0, min_distance, out):
     """The module's chain for a batch: ``image`` (B, 3, H, W) sRGB, ``depth`` (B, H, W) metric,
     ``rows`` (h,) and ``cols`` (w,) int64 nearest-pixel indices, ``k`` (B, 5) shading-grid
-    intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,) and ``floor`` the albedo's power and its
-    floor, ``position`` and ``rgb`` (B, N, 3), ``intensity`` (B, N); adds the reflections to
+    intrinsics (fx, skew, cx, fy, cy), ``gamma`` (B,) the albedo's power, ``position`` and ``rgb`` (B, N, 3), ``intensity`` (B, N); adds the reflections to
     ``out`` (B, H, W, 3), channels last (the layout of the placed lights they are added to)."""
     batch, channels, height, width = image.shape
     h, w = rows.size, cols.size
@@ -220,4 +221,4 @@ def reflections_kernel(image, depth, rows, cols, k, gamma, floor, position, rgb,
     for b in range(batch):
         points_and_normals_(depth[b], rows, cols, k[b], points, has, normals, valid)
         shade_(points, normals, valid, position[b], rgb[b], intensity[b], shininess, f0, min_distance, shaded, buffers)
-        upsample_masked_(shaded, image[b], gamma[b], floor, depth[b], out[b], columns, albedo, scratch)
+        upsample_masked_(shaded, image[b], gamma[b], depth[b], out[b], columns, albedo, scratch)
