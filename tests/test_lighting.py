@@ -58,6 +58,24 @@ def test_physical_lighting_on_a_real_photo_does_not_flood(motorcycle_half):
     assert torch.stack(near).mean() >= 10 * torch.stack(far).mean()
 
 
+def test_physical_reflections_replay_and_batched_keys_equal_per_sample(motorcycle_half):
+    """With per-pixel albedo: on the real photo and depth, where reflections do fire, a batch
+    with keys gives each sample's night bit for bit, and its record replays bit-identically."""
+    image, depth, k = motorcycle_half
+    batch, depths = torch.cat([image, image.flip(-1)]), torch.cat([depth, depth.flip(-1)])
+    d = DayToNight.preset("physical", seed=5, bank=blob_bank())
+    aux = dict(intrinsics=k, camera_height=None)
+    keys = torch.tensor([[0, 3], [0, 4]])
+    night, params = d(batch, key=keys, depth=depths, return_params=True, **aux)
+    lights = d.bpg.light_sources(params.bpg, "cpu")
+    reflected = d.bpg.reflections(batch, params.bpg, lights, depths, k.expand(2, 3, 3))
+    assert (reflected.amax((1, 2, 3)) > 0.01).all()  # both samples are re-rendered
+    for i in range(2):
+        one = d(batch[i], key=tuple(keys[i].tolist()), depth=depths[i], **aux)
+        assert torch.equal(one, night[i])
+    assert torch.equal(d.apply(batch, params, depth=depths, **aux), night)
+
+
 def checkerboard(h=64, w=128, square=8):
     """sRGB-encoded checkerboard of 0.03 and 0.7 squares, and the masks of the dark and bright
     squares' interiors (2 px in from their edges; all of each square below 8 px)."""
