@@ -62,7 +62,7 @@ import cv2
 import torch
 import torch.nn.functional as F
 
-from . import cpu, geometry
+from . import camera, cpu, geometry
 from .color import per_sample, safe_pow
 
 K_D, K_S, SHININESS = 2.0, 5.0, 8.0
@@ -342,7 +342,7 @@ def reflections(
         raise ValueError(f"shading_scale: expected a number in (0, 1], got {shading_scale!r}")
     h, w = image.shape[-2:]
     small = shading_size((h, w), shading_scale)
-    k_small = intrinsics if small == (h, w) else geometry.resize_intrinsics(intrinsics, (h, w), small)
+    k_small = intrinsics if small == (h, w) else camera.resize_intrinsics(intrinsics, (h, w), small)
     in_place = add_to is None or add_to.is_contiguous(memory_format=torch.channels_last)
     if lighting == "physical" and normals == "exact" and in_place and cpu.accepts(image, metric_depth):
         fused = cpu.reflections(
