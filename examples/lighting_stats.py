@@ -26,7 +26,7 @@ import torch
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.functional import geometry
-from daynight_aug.transforms.brightness_peak import default_intrinsics, flat_ground_depth
+from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 from daynight_aug.functional.flare import LUMA
 from daynight_aug.io import default_depth, default_photo
 
