@@ -219,6 +219,8 @@ def reflections_kernel(image, depth, rows, cols, k, gamma, position, rgb, intens
     albedo = np.empty((channels, width), np.float32)
     scratch = np.empty(width, np.float32)
     for b in range(batch):
+        if not (intensity[b] != 0).any():  # no light reflects here: adds 0 everywhere
+            continue
         points_and_normals_(depth[b], rows, cols, k[b], points, has, normals, valid)
         shade_(points, normals, valid, position[b], rgb[b], intensity[b], shininess, f0, min_distance, shaded, buffers)
         upsample_masked_(shaded, image[b], gamma[b], depth[b], out[b], columns, albedo, scratch)
