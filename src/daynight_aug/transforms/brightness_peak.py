@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval, check_bank, check_bool, check_choice, check_int, check_number, check_probability, check_values, require
 from ..flares.memory import check_light_source
 from ..functional import flare as fn
-from ..functional import shading
+from ..functional import clearance, shading
 from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from ..optics.light_source import LIGHT_TYPES
 from ..params import Params
@@ -215,8 +215,10 @@ class BrightnessPeak(RandomTransform):
     ``flat_ground=True`` without depth assumes a level ground plane at ``camera_height`` (and
     KITTI-like intrinsics if none are given) so images without depth still get road reflections.
     Invalid depth (0, inf, NaN) gets no reflection. Without depth only the light sources are
-    composited.
+    composited. ``avoid=`` (``__call__``, :meth:`resolve`) keeps the lights off labelled objects.
     """
+
+    resolve_only = ("avoid",)
 
     def __init__(
         self,
@@ -519,15 +521,20 @@ class BrightnessPeak(RandomTransform):
             specular_f0=self.specular_f0, min_distance=self.min_light_distance, k_d=self.k_d, k_s=self.k_s, add_to=add_to,
         )
 
-    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground=False):
+    def resolve(self, params, image, depth=None, intrinsics=None, camera_height=DEFAULT_CAMERA_HEIGHT, flat_ground=False, avoid=None):
         """Metric scale, fallback flag and light positions from the depth, recorded in ``params``
         (:func:`~daynight_aug.transforms.placement.resolve_lights`).
 
-        Without depth (and ``flat_ground=False``) the record is returned unchanged. Each sample
-        is resolved from its own depth only, so a batch gives its samples' records exactly.
+        ``avoid`` (bool mask or xyxy pixel boxes): lights moved off those objects, or turned off
+        where no room is left (:func:`~daynight_aug.functional.clearance.spare_lights`).
+
+        Without depth (and ``flat_ground=False``) nothing more is filled in. Each sample is
+        resolved from its own depth only, so a batch gives its samples' records exactly.
         The resolved fields are on the depth's device, the others where they were.
         """
         batched = image if image.ndim == 4 else image[None]
+        if avoid is not None:
+            params = clearance.spare_lights(params, avoid, batched.shape[-2:])
         scene = Scene.from_inputs(batched, depth, intrinsics, camera_height, flat_ground)
         return params if scene is None else self.resolve_scene(params, scene)
 
