@@ -14,11 +14,15 @@ Seeding scheme (see ``docs/pipeline.md``):
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import torch
 
 from ._checks import check_image, check_int
 from ._rng import check_seed, generator_from_state, generator_state
+from .functional import night as night_fn
+from .functional.camera import DEFAULT_CAMERA_HEIGHT, default_intrinsics
+from .night import NightExposure, NightParams
 from .params import Params, check_record, column
 from .transforms import BrightnessPeak, BrightnessPeakParams, ImagingNoise, ImagingNoiseParams
 from .transforms.base import Probability, RandomStages, batch_size_of
@@ -28,18 +32,23 @@ _MASK64 = (1 << 64) - 1
 KEY_MAX = 2**63 - 1  # keys travel as int64 tensors
 PRESETS = ("paper", "physical", "night", "bpg_only", "ing_only", "P", "N", "TL", "P+N", "P+TL")
 LIGHT_PRESETS = PRESETS[:4]  # the presets that place light sources (the others are noise only)
-# preset("night"): the frame's exposure relative to the day one after the camera's own gain,
-# as s_d of Eq. 4 (linear factor s_d ** g_f ~ 0.003-0.06): street-lit city nights are 10-50 lx
-# against 1,000-100,000 lx of daylight, and auto-exposure and gain win back much, not all, of it.
-NIGHT_DARKEN = (0.05, 0.25)
-# Sky and far background (no depth, or beyond 60 m) are darker still: no lamp lights them.
+# preset("night"): the ambient light and the camera's exposure are NightExposure's
+# (functional.night); s_d is then set from them per sample, so its drawn range does not matter.
+# Sky and far background (a sky= mask, depth +inf or beyond 60 m) are darker still: no lamp
+# lights them. Pixels without depth are not sky: they are lit as the geometric prior says.
 NIGHT_BACKGROUND = (0.2, 0.5)
 # Auto-exposure target, mean linear luminance (encoded ~0.07-0.12): where the lights would
 # make the frame brighter, the camera exposes it down (a lamp in a room), never up.
 NIGHT_EXPOSURE = (0.005, 0.015)
-# Radiant intensity of the placed lights, white level x m^2 of the night exposure: brighter than
-# the default, since they are now the main light (a 2,000 cd street lamp at a 100-200 lx white).
-NIGHT_LIGHTS = (2.0, 20.0)
+# The placed lights' intensity against the ambient's illuminance, I / E_ambient in m^2 (the
+# record's light_intensity is this times the ambient's exposed level): a lamp h metres from the
+# surfaces it lights gives them E ~ I / h^2, and where its lamps make a scene's ambient,
+# I / E ~ h^2: 4-36 m^2 for h = 2-6 m (a porch or ceiling lamp to a residential street lamp).
+NIGHT_LIGHTS = (4.0, 36.0)
+# Light-source size s_F as a fraction of the long side (paper: 0.5-2): at a night exposure the
+# lights are the scene's main light, and a glare as large as the frame would hide what they
+# light; a quarter to the whole long side (measured in docs/pipeline.md#the-night-preset).
+NIGHT_FLARE_SCALE = (0.25, 1.0)
 
 
 def _mix64(x: int) -> int:
@@ -72,8 +81,24 @@ class DayToNightParams(Params):
     ing_fired: torch.Tensor = column("ImagingNoise fired for the sample", "bool")
     bpg: BrightnessPeakParams
     ing: ImagingNoiseParams
+    night: NightParams | None = None
 
-    nested = {"bpg": BrightnessPeakParams, "ing": ImagingNoiseParams}
+    nested = {"bpg": BrightnessPeakParams, "ing": ImagingNoiseParams, "night": NightParams}
+
+    def to_dict(self) -> dict:
+        """:meth:`Params.to_dict`, without ``night`` where there is none (records of pipelines
+        without a night exposure are as they were before it existed)."""
+        data = super().to_dict()
+        if self.night is None:
+            del data["night"]
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict, name: str | None = None):
+        """:meth:`Params.from_dict`; a record without ``night`` has none."""
+        if isinstance(data, dict) and "night" not in data:
+            data = {**data, "night": None}
+        return super().from_dict(data, name)
 
 
 class DayToNight(RandomStages):
@@ -93,9 +118,20 @@ class DayToNight(RandomStages):
     seed : int, optional
         Pipeline seed ``S`` of the seeding scheme (module docstring), an int in
         ``[0, 2**64 - 1]``; None: a random one.
+    night : NightExposure, optional
+        A night exposure (``docs/pipeline.md``): the ambient light, auto-exposure and the
+        capture's gain set BrightnessPeak's ``darken`` and ImagingNoise's ``ratio`` per sample,
+        and images without depth get the geometric prior's. ``preset("night")`` has one.
+    depth_estimator : callable, optional
+        ``image (B, 3, H, W) -> depth (B, 1, H, W)`` (or ``(B, H, W)``), larger is farther, up to
+        scale (made metric from ``camera_height``, as given depth) or metric with
+        ``camera_height=None``: a monocular network the user has. Called, without gradients,
+        where no depth is passed; without ``intrinsics``, KITTI's camera resized to the image.
+        Not part of :meth:`to_dict`.
 
     Depth for the re-rendering (``depth``, ``intrinsics``, ``camera_height``, ``flat_ground``)
-    is passed through to BrightnessPeak. In training, compensate only the depth network's input,
+    is passed through to BrightnessPeak; ``sky`` ``(B, 1, H, W)`` bool marks the sky for a
+    night exposure: its depth becomes +inf, so it gets ``background_darken`` and no reflection. In training, compensate only the depth network's input,
     never the pose network's or the loss images (paper Sec. 3.1).
     """
 
@@ -103,10 +139,14 @@ class DayToNight(RandomStages):
     bpg_probability = Probability()
     ing_probability = Probability()
 
-    def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
+    def __init__(
+        self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None, night=None, depth_estimator=None,
+    ):
         settings = DayToNightConfig(bpg_probability=bpg_probability, ing_probability=ing_probability)
         self.bpg = BrightnessPeak() if bpg is None else _stage(bpg, BrightnessPeak, "bpg")
         self.ing = ImagingNoise() if ing is None else _stage(ing, ImagingNoise, "ing")
+        self.night = None if night is None else _stage(night, NightExposure, "night")
+        self.depth_estimator = _estimator(depth_estimator)
         self.bpg_probability, self.ing_probability = settings.bpg_probability, settings.ing_probability
         self.seed = int(torch.randint(0, 2**62, ()).item()) if seed is None else check_seed(seed)
         self._generator = torch.Generator().manual_seed(self.seed)
@@ -119,33 +159,41 @@ class DayToNight(RandomStages):
         return DayToNightConfig(bpg_probability=self.bpg_probability, ing_probability=self.ing_probability)
 
     @classmethod
-    def preset(cls, name: str, seed=None, bank=None) -> DayToNight:
-        """A named configuration. ``bank`` replaces the procedural light-source bank.
+    def preset(cls, name: str, seed=None, bank=None, depth_estimator=None) -> DayToNight:
+        """A named configuration. ``bank`` replaces the procedural light-source bank;
+        ``depth_estimator``: see the class.
 
         * ``paper``: every choice of the paper, its lighting model included
           (``BrightnessPeak(lighting="paper")``), both stages at probability 0.5.
         * ``physical``: the library's defaults (physical lighting), both stages at 0.5.
-        * ``night``: a relit night (beyond the paper), both stages always: the day light
-          dimmed to a night exposure (:data:`NIGHT_DARKEN`), sky and far background darker
-          still (:data:`NIGHT_BACKGROUND`, with depth), the placed lights as the main
-          illumination through the re-rendering, then sensor noise. Unlike the paper's ING,
-          which restores the input's brightness, the frame stays dark.
+        * ``night``: a relit night (beyond the paper), both stages always: an ambient light of
+          a sampled level and colour and the camera's auto-exposure (:class:`NightExposure`),
+          sky and far background darker still (:data:`NIGHT_BACKGROUND`, from depth or a
+          ``sky=`` mask), the placed lights lighting the scene through the re-rendering (the
+          geometric prior where there is no depth), then the sensor noise of that capture.
+          Unlike the paper's ING, which restores the input's brightness, the frame stays dark.
         * ``bpg_only``, ``ing_only``: one stage at probability 1 (physical lighting).
         * ``P``, ``N``, ``TL``, ``P+N``, ``P+TL``: a noise composition of the paper's ablations,
           ING only, probability 1.
         """
         if name not in PRESETS:
             raise ValueError(f"name: expected one of {PRESETS}, got {name!r}")
+        pipeline = cls._preset(name, seed, bank)
+        return pipeline if depth_estimator is None else cls.from_any(pipeline, depth_estimator=depth_estimator)
+
+    @classmethod
+    def _preset(cls, name: str, seed, bank) -> DayToNight:
+        """:meth:`preset` without the depth estimator."""
         if name == "paper":
             return cls(BrightnessPeak(bank, lighting="paper"), ImagingNoise(), 0.5, 0.5, seed)
         if name == "physical":
             return cls(BrightnessPeak(bank), ImagingNoise(), 0.5, 0.5, seed)
         if name == "night":
             bpg = BrightnessPeak(
-                bank, darken_range=NIGHT_DARKEN, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE,
+                bank, scale_range=NIGHT_FLARE_SCALE, background_darken_range=NIGHT_BACKGROUND, exposure_target_range=NIGHT_EXPOSURE,
                 light_intensity_range=NIGHT_LIGHTS,
             )
-            return cls(bpg, ImagingNoise(), 1.0, 1.0, seed)
+            return cls(bpg, ImagingNoise(), 1.0, 1.0, seed, night=NightExposure())
         if name == "bpg_only":
             return cls(BrightnessPeak(bank), ImagingNoise(), 1.0, 0.0, seed)
         from .flares import ProceduralBank
@@ -158,10 +206,17 @@ class DayToNight(RandomStages):
     def from_any(cls, pipeline=None, **kwargs) -> DayToNight:
         """A pipeline from a ``DayToNight``, its :meth:`to_dict`, or (None) constructor kwargs.
 
-        The adapters' constructors take any of the three.
+        The adapters' constructors take any of the three. ``depth_estimator`` alone may come
+        with a pipeline: the result is a copy of it (sharing its stages) with that estimator.
         """
         if pipeline is None:
             return cls(**kwargs)
+        if set(kwargs) == {"depth_estimator"}:
+            base = cls.from_any(pipeline)
+            copy = cls.__new__(cls)
+            copy.__setstate__(base.__getstate__())  # its own generator, in the same state
+            copy.depth_estimator = _estimator(kwargs["depth_estimator"])
+            return copy
         if kwargs:
             raise TypeError(f"DayToNight: pass either pipeline or pipeline kwargs, got both (pipeline and {sorted(kwargs)})")
         if isinstance(pipeline, dict):
@@ -209,7 +264,8 @@ class DayToNight(RandomStages):
         b = batch_size_of(batch_shape)
         g = self._own_generator() if generator is None else generator
         fired = self.sample_fired(b, g)
-        return DayToNightParams(**fired, bpg=self.bpg.sample_params(b, g), ing=self.ing.sample_params(b, g))
+        bpg, ing = self.bpg.sample_params(b, g), self.ing.sample_params(b, g)
+        return DayToNightParams(**fired, bpg=bpg, ing=ing, night=None if self.night is None else self.night.sample_params(b, g))
 
     def sample_params_for_keys(self, key) -> DayToNightParams:
         """One record per key, each drawn from its own keyed generator, concatenated."""
@@ -224,6 +280,9 @@ class DayToNight(RandomStages):
         check_record(params, name)
         self.bpg.check_params(params.bpg, f"{name}.bpg")
         self.ing.check_params(params.ing, f"{name}.ing")
+        if (params.night is None) != (self.night is None):
+            expected = "no night draws" if self.night is None else "a record with night draws"
+            raise ValueError(f"{name}.night: this pipeline expects {expected}, got {'none' if params.night is None else 'some'}")
 
     def apply(self, image: torch.Tensor, params: DayToNightParams, **aux) -> torch.Tensor:
         """Deterministic given ``params``; stages run only on the samples where they fired.
@@ -235,8 +294,46 @@ class DayToNight(RandomStages):
         batched, was_unbatched = check_image(image)
         self._check_record(params, batched)
         self.bpg.check_apply_aux(aux)
-        out = self.apply_stages(batched, params, aux, stage_aux=("bpg",))
+        aux = self._scene_aux(batched, params, aux)
+        if params.night is not None:  # resolved before the ambient joins the stage's inputs
+            params = dataclasses.replace(params, bpg=self.bpg.resolved(params.bpg, batched, **aux))
+        out = self.apply_stages(batched, params, self._with_ambient(batched, params, aux), stage_aux=("bpg",))
         return out[0] if was_unbatched else out
+
+    def _scene_aux(self, batched: torch.Tensor, params, aux: dict) -> dict:
+        """``aux`` with depth where none is given (:meth:`_depth_aux`) and the ``sky`` mask, if
+        any, made infinitely far in it (it then gets the background factor and no reflection)."""
+        sky = _sky_mask(aux.get("sky"), batched)
+        aux = self._depth_aux(batched, params, {k: v for k, v in aux.items() if k != "sky"})
+        if sky is None:
+            return aux
+        if self.night is None:
+            raise ValueError("sky: a sky mask is used by a night exposure (DayToNight(night=...), preset('night')), this pipeline has none")
+        depth = aux.get("depth")
+        if not isinstance(depth, torch.Tensor) or depth.numel() != sky.numel():
+            raise ValueError(f"sky: expected depth of the image's size to mark the sky in (given, estimated or the prior's; not flat_ground), got {type(depth).__name__}")
+        return {**aux, "depth": torch.where(sky.to(depth.device), torch.full((), math.inf, dtype=depth.dtype, device=depth.device), depth.reshape(sky.shape))}
+
+    def _depth_aux(self, batched: torch.Tensor, params, aux: dict) -> dict:
+        """``aux`` with depth where none is given: the ``depth_estimator``'s, else (with a night
+        exposure) the geometric prior's (metric, so ``camera_height`` becomes None)."""
+        if aux.get("depth") is not None or aux.get("flat_ground", False) is True:
+            return aux
+        if self.depth_estimator is not None:
+            intrinsics = aux.get("intrinsics")
+            if intrinsics is None:
+                intrinsics = default_intrinsics(*batched.shape[-2:], batched.shape[0], batched.device)
+            return {**aux, "depth": _estimated_depth(self.depth_estimator, batched), "intrinsics": intrinsics}
+        if isinstance(params, DayToNightParams) and params.night is not None and self.night is not None:
+            depth, intrinsics = self.night.prior_depth(batched, params.night, aux.get("intrinsics"), aux.get("camera_height", DEFAULT_CAMERA_HEIGHT))
+            return {**aux, "depth": depth, "intrinsics": intrinsics, "camera_height": None}
+        return aux
+
+    def _with_ambient(self, batched: torch.Tensor, params: DayToNightParams, aux: dict) -> dict:
+        """``aux`` and, with a night exposure, BrightnessPeak's ``ambient`` colour factor."""
+        if params.night is None:
+            return aux
+        return {**aux, "ambient": night_fn.ambient_multiplier(params.night.ambient_cct.to(batched.device), params.bpg.gamma.to(batched.device))}
 
     def _check_record(self, params: DayToNightParams, batched: torch.Tensor) -> None:
         """:meth:`check_params`, and one record sample per image of ``batched``."""
@@ -250,6 +347,8 @@ class DayToNight(RandomStages):
         ``aux`` (depth, intrinsics, camera_height, flat_ground, avoid) goes to BrightnessPeak; with
         depth, the returned record holds the resolved metric scale and light positions, with
         ``avoid`` the light centres moved off the objects (:meth:`BrightnessPeak.resolve`).
+        ``sky``: see the class. With a night exposure, the record holds the exposure's
+        ``bpg.darken``, ``bpg.light_intensity`` and ``ing.ratio``.
         """
         batched, was_unbatched = check_image(image)
         b = batched.shape[0]
@@ -259,17 +358,30 @@ class DayToNight(RandomStages):
                 raise ValueError(f"key: expected {b} keys for {b} images, got {params.batch_size}")
         else:
             params = self.sample_params(b, generator)
+        aux = self._scene_aux(batched, params, aux)
         params = dataclasses.replace(params, bpg=self.bpg.resolve(params.bpg, batched, **aux))
+        if params.night is not None:
+            darken, ratio, level = self.night.expose(batched, params.night, params.bpg.gamma, params.bpg.exposure_target)
+            bpg = params.bpg
+            intensity = bpg.light_intensity * level.to(bpg.light_intensity.device)[:, None]  # NIGHT_LIGHTS: J / E_ambient
+            params = dataclasses.replace(
+                params, bpg=dataclasses.replace(bpg, darken=darken.to(bpg.darken.device), light_intensity=intensity),
+                ing=dataclasses.replace(params.ing, ratio=ratio.to(params.ing.ratio.device)),
+            )
         self._check_record(params, batched)
-        out = self.apply_stages(batched, params, self.bpg.apply_aux(aux), stage_aux=("bpg",))
+        out = self.apply_stages(batched, params, self._with_ambient(batched, params, self.bpg.apply_aux(aux)), stage_aux=("bpg",))
         out = out[0] if was_unbatched else out
         return (out, params) if return_params else out
 
     # -- configuration ---------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
-        """JSON-safe configuration (the light-source bank by its description)."""
-        return {"seed": self.seed, **self.settings.to_dict(), "bpg": self.bpg.config(), "ing": self.ing.config()}
+        """JSON-safe configuration (the light-source bank by its description; ``night`` only
+        where there is a night exposure; the ``depth_estimator`` is not saved)."""
+        data = {"seed": self.seed, **self.settings.to_dict(), "bpg": self.bpg.config(), "ing": self.ing.config()}
+        if self.night is not None:
+            data["night"] = self.night.config()
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> DayToNight:
@@ -278,12 +390,18 @@ class DayToNight(RandomStages):
 
         bpg = dict(data["bpg"])
         bank = from_description(bpg.pop("bank"))
-        return cls(BrightnessPeak(bank, **bpg), ImagingNoise(**data["ing"]), data["bpg_probability"], data["ing_probability"], data["seed"])
+        night = None if data.get("night") is None else NightExposure(**data["night"])
+        return cls(
+            BrightnessPeak(bank, **bpg), ImagingNoise(**data["ing"]), data["bpg_probability"], data["ing_probability"], data["seed"], night=night,
+        )
 
     def __repr__(self) -> str:
         return (
             f"DayToNight(bpg={self.bpg!r}, ing={self.ing!r}, bpg_probability={self.bpg_probability}, "
-            f"ing_probability={self.ing_probability}, seed={self.seed})"
+            f"ing_probability={self.ing_probability}, seed={self.seed}"
+            + ("" if self.night is None else f", night={self.night!r}")
+            + ("" if self.depth_estimator is None else f", depth_estimator={self.depth_estimator!r}")
+            + ")"
         )
 
 
@@ -306,6 +424,37 @@ def _stage(value, kind: type, name: str):
     if not isinstance(value, kind):
         raise TypeError(f"{name}: expected a daynight_aug.{kind.__name__} or None, got {type(value).__name__}")
     return value
+
+
+def _estimator(value):
+    """``value`` if it is a callable or None, else ``TypeError``."""
+    if value is not None and not callable(value):
+        raise TypeError(f"depth_estimator: expected a callable image -> depth or None, got {type(value).__name__}")
+    return value
+
+
+def _estimated_depth(estimator, image: torch.Tensor) -> torch.Tensor:
+    """The estimator's depth of ``image`` as ``(B, 1, H, W)`` in the image's dtype, checked."""
+    with torch.no_grad():
+        depth = estimator(image)
+    b, _, h, w = image.shape
+    if not isinstance(depth, torch.Tensor):
+        raise TypeError(f"depth_estimator: expected it to return a torch.Tensor, got {type(depth).__name__}")
+    if tuple(depth.shape) not in ((b, 1, h, w), (b, h, w)):
+        raise ValueError(f"depth_estimator: expected it to return depth of shape {(b, 1, h, w)} or {(b, h, w)}, got {tuple(depth.shape)}")
+    return depth.reshape(b, 1, h, w).to(image)
+
+
+def _sky_mask(sky, image: torch.Tensor):
+    """A ``sky`` mask as ``(B, 1, H, W)`` bool on the image's device, or None."""
+    if sky is None:
+        return None
+    b, _, h, w = image.shape
+    if not isinstance(sky, torch.Tensor) or sky.dtype != torch.bool:
+        raise TypeError(f"sky: expected a bool torch.Tensor, got {getattr(sky, 'dtype', type(sky).__name__)}")
+    if tuple(sky.shape) not in ((b, 1, h, w), (b, h, w), (1, h, w), (h, w)):
+        raise ValueError(f"sky: expected a mask of shape {(b, 1, h, w)} or {(b, h, w)}, got {tuple(sky.shape)}")
+    return sky.reshape(-1, 1, h, w).expand(b, 1, h, w).to(image.device)
 
 
 def _keys(key) -> list[tuple[int, int]]:
