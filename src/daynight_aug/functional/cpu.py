@@ -26,6 +26,7 @@ from .kernels import flare as flare_kernels
 from .kernels import geometry as geometry_kernels
 from .kernels import noise as noise_kernels
 from .kernels import numba
+from .kernels import shading as shading_kernels
 from .poisson_tables import poisson_table_arrays
 
 ENV_SWITCH = "DAYNIGHT_AUG_KERNELS"
@@ -254,3 +255,39 @@ def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float
         out_n.numpy(), out_estimate.numpy(), out_count.numpy(), out_candidates.numpy(),
     )
     return (out_n, out_estimate, out_count, out_candidates) if done else None
+
+
+# -- shading (functional.shading) --------------------------------------------------------------
+
+
+def nearest_index(size: int, new_size: int) -> np.ndarray:
+    """The source index (int64) of each of ``new_size`` outputs in ``F.interpolate(mode="nearest")``."""
+    grid = torch.arange(size, dtype=torch.float32).view(1, 1, size)
+    return torch.nn.functional.interpolate(grid, size=new_size, mode="nearest").view(new_size).long().numpy()
+
+
+def reflections(
+    image, metric_depth, intrinsics, size, gamma, light_position, light_rgb, light_intensity,
+    shininess: float, specular_f0: float, min_distance: float, add_to=None,
+) -> torch.Tensor | None:
+    """:func:`.kernels.shading.reflections_kernel` (physical lighting, exact normals) on CPU
+    float32 tensors: ``image`` (B, 3, H, W) sRGB, ``metric_depth`` (B, 1, H, W) metres,
+    ``intrinsics`` (B, 3, 3) in pixels of the ``size`` = (h, w) shading grid, ``gamma`` (B,),
+    ``light_position``, ``light_rgb`` (B, N, 3), ``light_intensity`` (B, N). Returns (B, 3, H, W)
+    in ``torch.channels_last`` memory format (the placed lights' format), or ``add_to`` (a
+    channels_last (B, 3, H, W) float32 tensor) with the reflections added in place; None if the
+    kernel failed, which happens as it compiles or allocates its buffers, before any write:
+    ``add_to`` is then unchanged."""
+    height, width = image.shape[-2:]
+    out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
+
+    def array(t):
+        return t.float().contiguous().numpy()
+
+    done = run(
+        shading_kernels.reflections_kernel, array(image), array(metric_depth[:, 0]), nearest_index(height, size[0]),
+        nearest_index(width, size[1]), pinhole_entries(intrinsics), array(gamma), array(light_position), array(light_rgb),
+        array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance),
+        out.permute(0, 2, 3, 1).numpy(),
+    )
+    return out if done else None
