@@ -8,12 +8,15 @@
   transform on ``tv_tensors.Image`` / plain tensors, ``Depth``, a mask-like ``tv_tensor`` that
   geometric v2 transforms keep aligned with the image, and ``Intrinsics``, a camera-matrix
   ``tv_tensor`` they keep in pixels of the image.
+- :mod:`daynight_aug.integrations.kornia`: ``DayToNight``, a ``kornia.augmentation`` module
+  (``IntensityAugmentationBase2D``) for ``(B, 3, H, W)`` batches on any device, inside
+  ``AugmentationSequential`` or on its own with depth and intrinsics.
 - :mod:`daynight_aug.integrations.ray`: ``RenderImages``, a Ray Data ``map_batches`` class that
   renders a folder on a Ray cluster (``daynight-aug render --engine ray``).
 
-None of these libraries is a dependency of ``daynight-aug``: each submodule imports its library
-when it is itself imported, and raises an ``ImportError`` that says what to install when it is
-missing. Importing this package imports none (``integrations.albumentations`` is loaded on first access).
+kornia is a dependency of ``daynight-aug``; the other libraries are not: each submodule imports
+its library when it is itself imported, and raises an ``ImportError`` that says what to install
+when it is missing. Importing this package imports none (submodules load on first access).
 
 Adapters only convert types and route arguments: the physics is all in :mod:`daynight_aug`.
 The helpers below are what both adapters share: the per-call seed and the camera-matrix updates
@@ -32,7 +35,7 @@ from ..functional.geometry import map_intrinsics, resize_intrinsics
 from .._checks import POSITIVE, check_number
 from ..pipeline import KEY_MAX, sample_seed
 
-__all__ = ["albumentations", "ray", "torchvision"]
+__all__ = ["albumentations", "kornia", "ray", "torchvision"]
 
 
 def missing(module: str, requirement: str, package: str) -> ImportError:
