@@ -99,6 +99,41 @@ def test_albumentations_pipeline_seed_changes_the_nights(A, adapters):
     assert not np.array_equal(run(0), run(1))
 
 
+@pytest.mark.parametrize("seed_kwarg", [{}, {"seed": None}])
+def test_albumentations_without_a_seed_follows_compose_seed(A, adapters, seed_kwarg):
+    """Albumentations' convention (its ISONoise draws from Compose(seed=)'s generator): with no
+    pipeline seed, two fresh composes with one seed give the same nights, another seed others."""
+    image = day_image()
+
+    def run(compose_seed):
+        transform = adapters.DayToNight(p=1.0, bpg=BrightnessPeak(blob_bank()), bpg_probability=1.0, ing_probability=1.0, **seed_kwarg)
+        return A.Compose([transform], seed=compose_seed)(image=image)["image"]
+
+    assert np.array_equal(run(7), run(7))
+    assert not np.array_equal(run(7), run(8))
+
+
+@pytest.mark.parametrize("shape", [(H, W), (H, W, 1)])
+def test_albumentations_grey_image_is_the_luma_of_its_rgb_night(A, adapters, shape):
+    """A grey image is rendered as the CLI renders grey files: repeated to RGB, returned as the
+    BT.601 luma of the night, in the input's shape and dtype."""
+    from daynight_aug.io import luma
+
+    grey = day_image(np.float32)[..., 1]
+
+    def run(image):
+        return A.Compose([adapters.DayToNight(make_pipeline())], seed=4)(image=image)["image"]
+
+    night = run(grey.reshape(shape))
+    rgb_night = run(np.repeat(grey[..., None], 3, axis=2))
+    assert night.shape == shape and night.dtype == np.float32
+    expected = luma(torch.from_numpy(rgb_night).permute(2, 0, 1)).numpy()
+    np.testing.assert_allclose(night.reshape(H, W), expected, atol=1e-6)
+    assert not np.allclose(night.reshape(H, W), grey, atol=0.01)  # a night, not the input
+    batch = A.Compose([adapters.DayToNight(make_pipeline())], seed=4)(images=np.stack([day_image()[..., 0]] * 2))["images"]
+    assert batch.shape == (2, H, W) and batch.dtype == np.uint8 and not np.array_equal(batch[0], batch[1])
+
+
 def test_albumentations_images_target_gives_each_image_its_own_night(A, adapters):
     images = np.stack([day_image()] * 2)
     out = A.Compose([adapters.DayToNight(make_pipeline())], seed=1)(images=images)["images"]

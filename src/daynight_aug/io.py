@@ -26,6 +26,14 @@ _WRITES_ALPHA = (".png", ".tif", ".tiff", ".bmp", ".webp")
 _LUMA = (0.299, 0.587, 0.114)
 
 
+def luma(image: torch.Tensor) -> torch.Tensor:
+    """BT.601 luma ``0.299 R + 0.587 G + 0.114 B`` (OpenCV's RGB2GRAY weights) of sRGB-encoded
+    ``(..., 3, H, W)`` values, computed on the encoded values as OpenCV does; ``(..., H, W)``
+    float32."""
+    weights = torch.tensor(_LUMA, dtype=torch.float32, device=image.device)
+    return (image.float() * weights[:, None, None]).sum(-3)
+
+
 def to_tensor(rgb: np.ndarray) -> torch.Tensor:
     """HWC uint8 (or float in [0, 1]) RGB array -> ``(3, H, W)`` float32 sRGB in [0, 1]."""
     if rgb.ndim != 3 or rgb.shape[2] != 3:
@@ -82,8 +90,7 @@ class StoredImage:
         ``(H, W, 3)`` RGB, or ``(H, W, 4)`` RGBA with this file's alpha; this file's dtype.
         """
         if self.grey:
-            weights = torch.tensor(_LUMA, dtype=torch.float32, device=image.device)
-            image = (image.float() * weights[:, None, None]).sum(0)
+            image = luma(image)
         pixels = quantise(image, self.dtype)
         if self.alpha is not None:
             pixels = np.dstack([pixels, self.alpha])

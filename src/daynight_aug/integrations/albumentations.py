@@ -12,8 +12,10 @@
 >>> night, k = out["image"], out["intrinsics"]               # k: K of the cropped, flipped image
 
 What it does per call: draws one 62-bit number from Albumentations' random generator
-(``self.random_generator``, which ``A.Compose(..., seed=S)`` seeds), mixes it with the pipeline
-seed and, inside a DataLoader worker, with ``get_worker_info().seed``
+(``self.random_generator``, which ``A.Compose(..., seed=S)`` seeds, as for Albumentations' own
+``ISONoise``), mixes it with the pipeline seed (0 when ``seed`` is None, so the nights then
+follow ``Compose(seed=)`` alone: two fresh ``A.Compose([DayToNight()], seed=7)`` give the same
+nights) and, inside a DataLoader worker, with ``get_worker_info().seed``
 (:func:`daynight_aug.integrations.call_seed`), samples a :class:`~daynight_aug.DayToNightParams`
 record from a ``torch.Generator`` seeded with the result, and applies the wrapped
 :class:`daynight_aug.DayToNight` with that record. The record (as ``DayToNightParams.to_dict()``)
@@ -81,6 +83,7 @@ import torch
 
 from .. import pipeline as _pipeline
 from .._checks import check_bool
+from ..io import luma
 
 # 2.0.8: the release this adapter is tested with (pyproject's lower bound)
 if not hasattr(ImageOnlyTransform, "get_params_dependent_on_data") or older_than(albumentations.__version__, (2, 0, 8)):
@@ -116,12 +119,15 @@ class DayToNight(ImageOnlyTransform):
         Data-dict keys read for the depth map and a per-sample camera matrix.
     **pipeline_kwargs
         ``bpg``, ``ing``, ``bpg_probability``, ``ing_probability``, ``seed`` of
-        :class:`daynight_aug.DayToNight`, when ``pipeline`` is None. The pipeline seed is mixed
-        into every call's seed with the number drawn from Albumentations' generator.
+        :class:`daynight_aug.DayToNight`, when ``pipeline`` is None. The pipeline seed (``seed``
+        None or left out: 0) is mixed into every call's seed with the number drawn from
+        Albumentations' generator.
 
     Targets: ``image`` ``(H, W, 3)`` and ``images`` ``(N, H, W, 3)``, ``uint8`` or ``float32``
     (float in [0, 1]); the output has the input's dtype and shape (``uint8`` rounded). Each image
-    of ``images`` gets its own night.
+    of ``images`` gets its own night. Grey images, ``(H, W)`` or ``(H, W, 1)`` (``(N, H, W)`` or
+    ``(N, H, W, 1)``), are rendered as the CLI renders grey files: the grey repeated to RGB, the
+    night returned as its BT.601 luma (:func:`daynight_aug.io.luma`) in the input's shape.
     """
 
     def __init__(
@@ -141,6 +147,8 @@ class DayToNight(ImageOnlyTransform):
         unknown = sorted(set(pipeline_kwargs) - set(_PIPELINE_ARGS))
         if unknown:
             raise TypeError(f"DayToNight: unexpected keyword argument(s) {unknown}; pipeline kwargs are {list(_PIPELINE_ARGS)}")
+        if pipeline is None and pipeline_kwargs.get("seed") is None:
+            pipeline_kwargs["seed"] = 0  # no fresh entropy: the nights follow Compose(seed=)
         self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)
         self.intrinsics = None if intrinsics is None else _matrix(intrinsics, "intrinsics")
         self.camera_height = camera_height_option(camera_height)
@@ -191,7 +199,8 @@ class DayToNight(ImageOnlyTransform):
     def _run(self, img, record, depth, intrinsics, batched: bool) -> np.ndarray:
         if record is None:
             raise ValueError("DayToNight: no 'daynight_params' in the params (was the transform called through get_params?)")
-        image = _image_to_tensor(img, "images" if batched else "image", batched)
+        rgb, grey = _as_rgb(img, batched)
+        image = _image_to_tensor(rgb, "images" if batched else "image", batched)
         h, w = image.shape[-2:]
         batch = image.shape[0] if batched else 1
         aux = {
@@ -201,7 +210,7 @@ class DayToNight(ImageOnlyTransform):
             "flat_ground": self.flat_ground,
         }
         out = self.pipeline.apply(image, _pipeline.DayToNightParams.from_dict(record), **aux)
-        return _tensor_to_image(out, img.dtype)
+        return _tensor_to_image(out, img.dtype, grey).reshape(img.shape)
 
     # -- serialization ---------------------------------------------------------------------------
 
@@ -331,14 +340,27 @@ def _unchanged(data, **params):
     return data
 
 
+def _as_rgb(img, batched: bool) -> tuple[np.ndarray, bool]:
+    """A grey image (``(H, W)`` or ``(H, W, 1)``; ``(N, H, W)`` or ``(N, H, W, 1)`` batched)
+    with its channel repeated to RGB, and True; any other input as it is, and False."""
+    if not isinstance(img, np.ndarray):
+        return img, False
+    grey_ndim = 3 if batched else 2
+    if img.ndim == grey_ndim + 1 and img.shape[-1] == 1:
+        img = img[..., 0]
+    elif img.ndim != grey_ndim:
+        return img, False
+    return np.repeat(img[..., None], 3, axis=-1), True
+
+
 def _image_to_tensor(img, name: str, batched: bool) -> torch.Tensor:
     """HWC (NHWC) uint8 or float numpy -> float32 (3, H, W) ((N, 3, H, W)) tensor in [0, 1]."""
     if not isinstance(img, np.ndarray):
         raise TypeError(f"{name}: expected a numpy array, got {type(img).__name__}")
     ndim = 4 if batched else 3
     if img.ndim != ndim or img.shape[-1] != 3:
-        expected = "(N, H, W, 3)" if batched else "(H, W, 3)"
-        raise ValueError(f"{name}: expected an RGB array of shape {expected}, got {img.shape}")
+        expected = "(N, H, W, 3), (N, H, W) or (N, H, W, 1)" if batched else "(H, W, 3), (H, W) or (H, W, 1)"
+        raise ValueError(f"{name}: expected an RGB or grey array of shape {expected}, got {img.shape}")
     if img.dtype not in (np.uint8, np.float32, np.float64):
         raise TypeError(f"{name}: expected dtype uint8 or float32 (values in [0, 1]), got {img.dtype}")
     planar = _channels_first(img if img.dtype != np.float64 else img.astype(np.float32))
@@ -346,11 +368,15 @@ def _image_to_tensor(img, name: str, batched: bool) -> torch.Tensor:
     return tensor.float().div_(255.0) if img.dtype == np.uint8 else tensor
 
 
-def _tensor_to_image(tensor: torch.Tensor, dtype) -> np.ndarray:
-    """(N, 3, H, W) or (3, H, W) in [0, 1] -> HWC (NHWC) ``dtype``, converted channels first."""
+def _tensor_to_image(tensor: torch.Tensor, dtype, grey: bool = False) -> np.ndarray:
+    """(N, 3, H, W) or (3, H, W) in [0, 1] -> HWC (NHWC) ``dtype``, converted channels first;
+    ``grey``: its BT.601 luma, (N, H, W) or (H, W)."""
+    if grey:
+        tensor = luma(tensor)
     if dtype == np.uint8:
         tensor = tensor.mul(255.0).round_().clamp_(0, 255).to(torch.uint8)
-    return _channels_last(tensor.numpy()).astype(dtype, copy=False)
+    array = tensor.numpy()
+    return (array if grey else _channels_last(array)).astype(dtype, copy=False)
 
 
 def _channels_first(img: np.ndarray) -> np.ndarray:
