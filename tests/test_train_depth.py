@@ -3,6 +3,7 @@
 Tiny images (32x96) and banks, a few steps: the networks run on CPU in seconds.
 """
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -39,9 +40,8 @@ def tiny_pipeline():
 
 
 def make_trainer(tmp_path, dataset, pipeline=None, **kw):
-    kw = {"augment": False} | kw  # the spies below compare frames; augmentation has tests of its own
-    opts = Options(data="synthetic", out=str(tmp_path), height=SIZE[0], width=SIZE[1], batch_size=2,
-                   compensation_start=0, progress=False, **kw)
+    kw = {"augment": False, "compensation_start": 0} | kw  # the spies below compare frames; augmentation has tests of its own
+    opts = Options(data="synthetic", out=str(tmp_path), height=SIZE[0], width=SIZE[1], batch_size=2, progress=False, **kw)
     return trainer_module.Trainer(opts, dataset=dataset, pipeline=pipeline or tiny_pipeline())
 
 
@@ -165,13 +165,43 @@ def test_synthetic_training_lowers_the_loss_and_beats_the_untrained_net(tmp_path
     before = evaluation.evaluate(trainer.depth, test_set, max_depth, median)["abs_rel"]
     trainer.depth.train()
     trainer.train()
-    log = [__import__("json").loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    log = read_log(tmp_path)
     assert [r["step"] for r in log] == list(range(12))
     assert np.mean([r["loss"] for r in log[-3:]]) < np.mean([r["loss"] for r in log[:3]])
     after = evaluation.evaluate(trainer.depth, test_set, max_depth, median)["abs_rel"]
     assert after < before
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["step"] == 12 and "icn" in state and state["config"]["pipeline"]["seed"] == 3
+
+
+def read_log(folder) -> list:
+    return [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+
+
+def test_a_resumed_run_continues_as_if_never_stopped(tmp_path, tiny_sequence):
+    """3 steps, then ``--steps 6 --resume last.pt``, against 6 steps at once (2 batches an
+    epoch, so it stops inside epoch 1): the same steps once each, the same losses, learning
+    rates and compensation; the default start is half the steps, kept from the checkpoint."""
+    common = {"lr_decay": 0.5, "augment": True}
+    whole = make_trainer(tmp_path / "whole", tiny_sequence, steps=6, compensation_start=None, **common)
+    summary = whole.train()
+    make_trainer(tmp_path / "parts", tiny_sequence, steps=3, compensation_start=3, **common).train()
+    checkpoint = torch.load(tmp_path / "parts" / "last.pt", weights_only=True)
+    assert checkpoint["step"] == 3 and (checkpoint["epoch"], checkpoint["epoch_batches"]) == (1, 1)
+    assert len(checkpoint["optimizer"]["state"]) > 0 and checkpoint["scheduler"]["last_epoch"] == 1
+    resumed = make_trainer(tmp_path / "parts", tiny_sequence, steps=6, compensation_start=None,
+                           resume=str(tmp_path / "parts" / "last.pt"), **common)
+    resumed.train()
+    expected, got = read_log(tmp_path / "whole"), read_log(tmp_path / "parts")
+    assert [r["step"] for r in got] == list(range(6)) == [r["step"] for r in expected]
+    for field in ("epoch", "compensation_p", "lr"):
+        assert [r[field] for r in got] == [r[field] for r in expected], field
+    assert [r["compensation_p"] for r in got] == [0.0] * 3 + [0.5] * 3
+    assert [r["lr"] for r in got] == pytest.approx([1e-4, 1e-4, 5e-5, 5e-5, 2.5e-5, 2.5e-5])
+    np.testing.assert_allclose([r["loss"] for r in got], [r["loss"] for r in expected], rtol=1e-5)
+    assert summary["lr"] == expected[-1]["lr"]  # the rate the epoch used, not the decayed one
+    with pytest.raises(ValueError, match="seed"):
+        make_trainer(tmp_path / "parts", tiny_sequence, steps=8, seed=1, resume=str(tmp_path / "parts" / "last.pt"))
 
 
 # -- data --------------------------------------------------------------------------------------

@@ -6,7 +6,8 @@ appendix "Training detail").
 2. Reflections are re-rendered from the depth network's own prediction on the clean frame,
    detached (no gradient), with the intrinsics of the training size and a 1.65 m camera height
    to make the up-to-scale depth metric.
-3. Both stages' probabilities follow ``ramp_probability``: 0 before step 20,000, then 0.5.
+3. Both stages' probabilities follow ``ramp_probability``: 0 before the start step (paper:
+   20,000 of 40,000; the trainer's default: half of ``--steps``), then 0.5.
 4. Keys are ``(epoch, dataset index)``, so a sample's night does not depend on the workers,
    the batch or the device; on CUDA the whole batch is compensated on the GPU.
 """

@@ -29,7 +29,7 @@ class Options:
     max_depth: float = 100.0
     preset: str = "paper"  # DayToNight.preset
     compensation: bool = True
-    compensation_start: int = 20_000  # paper: BPG and ING from step 20,000
+    compensation_start: int | None = None  # default: half of --steps (paper: step 20,000 of 40,000)
     compensation_ramp: int = 0
     camera_height: float = 1.65
     seed: int = 0
@@ -37,11 +37,17 @@ class Options:
     frames: int = 50  # synthetic: frames rendered
     cpu: bool = False
     progress: bool = True
+    resume: str | None = None  # a last.pt to continue from (weights, optimizer, scheduler, step)
 
     def resolved_size(self) -> tuple[int, int]:
         """``(H, W)``: the given size or the data's default."""
         default = {"synthetic": (32, 96), "stereo": (128, 192)}.get(self.data, (256, 768))
         return (self.height or default[0], self.width or default[1])
+
+    def resolved_compensation_start(self) -> int:
+        """The given start step, or half of ``steps``: the paper's 20,000 of 40,000, and a
+        quick run (``--steps 40``) that compensates its second half."""
+        return self.steps // 2 if self.compensation_start is None else self.compensation_start
 
     def resolved_batch_size(self) -> int:
         """The given batch size, or 12 (paper; 4 on the small synthetic and stereo data)."""
