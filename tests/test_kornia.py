@@ -97,6 +97,8 @@ def test_depth_and_intrinsics_render_reflections_and_replay(bank):
     assert torch.equal(aug(images, params=aug._params, depth=depth, intrinsics=INTRINSICS.expand(2, 3, 3)), lit)
     with pytest.raises(TypeError, match="intrinsics"):
         aug(images, depth=depth, intrinsics="K")
+    with pytest.raises(TypeError, match="depth"):
+        aug(images, depth=depth.numpy(), intrinsics=INTRINSICS)
 
 
 def test_the_gate_p_is_folded_into_the_record(bank):

@@ -26,7 +26,9 @@ DataLoader and of the batch, pass keys: ``aug(images, key=keys)`` with a ``(B, 2
 Parameters (``aug._params``): ``{"daynight": DayToNightParams, "batch_prob": (B,),
 "forward_input_shape": ...}``. The record stays on the CPU where it was drawn (no host sync on
 CUDA); ``daynight.to_dict()`` is its JSON form. kornia's per-sample gate ``p`` is folded into the
-record's fired flags, so samples it skips are not rendered at all.
+record's fired flags, so samples it skips are not rendered at all. Keep the module on the CPU
+(it holds no weights): after ``.to("cuda")`` kornia draws that gate on the GPU, and with
+``p < 1`` it is then read back once per call.
 
 Depth and intrinsics: call arguments, ``aug(images, depth=depth, intrinsics=K)``, depth
 ``(B, 1, H, W)`` in metres (or up to scale with ``camera_height``), ``K`` ``(3, 3)`` or
@@ -95,6 +97,8 @@ class DayToNight(IntensityAugmentationBase2D):
     def forward(self, input: torch.Tensor, params: dict | None = None, *, key=None, depth=None, intrinsics=None, **kwargs) -> torch.Tensor:
         """kornia's forward, plus ``key`` ((B, 2) ``(epoch, index)``: keyed records, see the
         module docstring), ``depth`` ((B, 1, H, W)) and ``intrinsics`` ((3, 3) or (B, 3, 3))."""
+        if depth is not None and not isinstance(depth, torch.Tensor):
+            raise TypeError(f"depth: expected a (B, 1, H, W) torch tensor in metres, got {type(depth).__name__}")
         if intrinsics is not None:
             intrinsics = matrix_option(intrinsics, "intrinsics")
         self._call = {"key": key, "depth": depth, "intrinsics": intrinsics}
@@ -119,6 +123,8 @@ class DayToNight(IntensityAugmentationBase2D):
     def forward_parameters(self, batch_shape) -> dict:
         """kornia's parameters, with its per-sample gate folded into the record's fired flags."""
         params = super().forward_parameters(batch_shape)
+        if self.p == 1.0 and self.p_batch == 1.0:
+            return params  # kornia's gate passes every sample; nothing to read back
         gate = params["batch_prob"].detach().cpu() > 0.5
         record = params["daynight"]
         params["daynight"] = dataclasses.replace(record, bpg_fired=record.bpg_fired & gate, ing_fired=record.ing_fired & gate)
