@@ -72,10 +72,13 @@ def load_checkpoint(opts) -> dict:
     if missing:
         raise ValueError(f"resume: {opts.resume} holds no {', '.join(missing)} (saved by an older trainer); start a new run")
     saved = Options(**state["config"]["options"])
-    differ = [k for k in RUN_OPTIONS if getattr(saved, k) != getattr(opts, k)]
-    differ += [k for k, f in (("size", "resolved_size"), ("batch_size", "resolved_batch_size")) if getattr(saved, f)() != getattr(opts, f)()]
+    def run(o: Options) -> dict:
+        return {k: getattr(o, k) for k in RUN_OPTIONS} | {"size": o.resolved_size(), "batch_size": o.resolved_batch_size()}
+
+    theirs, ours = run(saved), run(opts)
+    differ = [k for k in theirs if theirs[k] != ours[k]]
     if differ:
-        listed = ", ".join(f"{k} (checkpoint {getattr(saved, k, None)!r})" for k in differ)
+        listed = ", ".join(f"{k} (checkpoint {theirs[k]!r}, got {ours[k]!r})" for k in differ)
         raise ValueError(f"resume: this run's options differ from the checkpoint's: {listed}; give the checkpoint's")
     if state["step"] >= opts.steps:
         raise ValueError(f"steps: expected more than the checkpoint's {state['step']} steps to resume, got --steps {opts.steps}")
