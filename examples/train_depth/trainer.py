@@ -200,7 +200,7 @@ class Trainer:
         per_epoch = len(self.loader(0))
         if per_epoch == 0:
             raise ValueError(f"dataset: expected at least one batch of {self.opts.resolved_batch_size()} samples, got {len(self.dataset)} samples")
-        log = (out / "log.jsonl").open("a" if self.opts.resume else "w")
+        log = (out / "log.jsonl").open("a" if self.opts.resume else "w", buffering=1)  # a line per step, kept if stopped
         bar = tqdm(total=self.opts.steps, initial=self.step, disable=not self.opts.progress, desc="train", unit="step")
         summary = {}
         start = time.perf_counter() - self.elapsed_s
