@@ -295,7 +295,7 @@ def test_stage_probabilities_are_validated_properties(bad):
         (lambda: BrightnessPeak(torch.rand(2, 3, 8, 8)), TypeError, "bank: .* got a tensor .*TensorBank"),
         (lambda: ImagingNoise(bit_depth="14"), TypeError, "bit_depth: expected an int, got str '14'"),
         (lambda: ImagingNoise(bit_depth=14.0), TypeError, "bit_depth: expected an int, got float"),
-        (lambda: ImagingNoise(exact_poisson_below=4096), ValueError, r"exact_poisson_below: expected a threshold in \(0, 256\]"),
+        (lambda: ImagingNoise(exact_poisson_below=4096), ValueError, r"exact_poisson_below: expected .*in \(0, 256\]"),
         (lambda: ImagingNoise(exact_poisson_below="64"), TypeError, "exact_poisson_below: expected a number"),
     ],
 )
@@ -313,7 +313,7 @@ def test_a_zero_batch_is_refused_clearly(transform):
 @pytest.mark.parametrize("shape", [(2, 3), (4, 4), (2, 2, 3, 3), (3,)])
 def test_intrinsics_of_the_wrong_shape_are_refused_with_their_shape(shape):
     image, depth, _ = scene(batch=2)
-    with pytest.raises(ValueError, match=rf"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\), got {re_shape(shape)}"):
+    with pytest.raises(ValueError, match=rf"intrinsics: expected shape \(2, 3, 3\), \(1, 3, 3\) or \(3, 3\) for the batch of .*, got {re_shape(shape)}"):
         BrightnessPeak(blob_bank())(image, depth=depth, intrinsics=torch.ones(shape))
 
 
