@@ -8,9 +8,9 @@ comparing after it, on the same machine::
 
 Each case hashes the night's bytes and its record (``to_dict()`` as canonical JSON), for every
 preset, with and without depth, batched with keys and per sample, and for each stage alone. The
-digests depend on the CPU's vector ISA wherever torch's float32 transcendentals are used, so they
-are compared on the machine that recorded them, never across machines (``check`` says which
-machine recorded them).
+records and the float32 nights of the CPU path do not depend on the CPU's vector ISA (record
+format 5, ``tests/test_cross_cpu.py``); the float64/float16 cases take torch's ops, whose
+vectorised transcendentals may, so ``check`` says which machine recorded the digests.
 """
 
 from __future__ import annotations
