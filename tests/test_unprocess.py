@@ -12,10 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daynight_aug.functional.unprocess import (
-    BRIGHTNESS_NORMAL_CLAMP,
     SRGB_TO_XYZ_D65,
     XYZ_TO_CAM_MATRICES,
-    UnprocessParams,
     apply_ccm,
     apply_gains,
     demosaic,
@@ -25,10 +23,10 @@ from daynight_aug.functional.unprocess import (
     mosaic,
     process,
     safe_invert_gains,
-    sample_unprocess_params,
     smoothstep,
     unprocess,
 )
+from daynight_aug.transforms.unprocessing import BRIGHTNESS_NORMAL_CLAMP, UnprocessParams, sample_unprocess_params
 
 # Fixed example sequence (no flaky runs), no per-example deadline (first calls warm up torch).
 FAST = settings(max_examples=30, deadline=None, derandomize=True)
@@ -471,7 +469,7 @@ def test_unprocess_rejects_bad_images(image, exc, words):
 
 def test_unprocess_rejects_bad_params():
     x = torch.rand(2, 3, 4, 4)
-    with pytest.raises(TypeError, match="params: expected UnprocessParams, got dict"):
+    with pytest.raises(TypeError, match=r"params: expected an unprocessing record \(rgb_to_cam, .*\), got dict"):
         unprocess(x, _params(2).to_dict())
     with pytest.raises(ValueError, match=r"params: expected batch size 2 .*got 3"):
         unprocess(x, _params(3))

@@ -42,9 +42,13 @@ NIGHT_BACKGROUND = (0.2, 0.5)
 NIGHT_EXPOSURE = (0.005, 0.015)
 # The placed lights' intensity against the ambient's illuminance, I / E_ambient in m^2 (the
 # record's light_intensity is this times the ambient's exposed level): a lamp h metres from the
-# surfaces it lights gives them E ~ I / h^2, and where its lamps make a scene's ambient,
-# I / E ~ h^2: 4-36 m^2 for h = 2-6 m (a porch or ceiling lamp to a residential street lamp).
-NIGHT_LIGHTS = (4.0, 36.0)
+# surfaces it lights gives them E ~ I / h^2, and where N such lamps make a scene's ambient, each
+# gives I / E ~ h^2 / N: 1-9 m^2 for h = 2-6 m (a porch or ceiling lamp to a residential street
+# lamp) and N ~ 4 (lamps 3-5 mounting heights apart, EN 13201, light a point from both sides).
+# Measured on the motorcycle's real depth: 4-36 m^2 (N = 1) floods the near surfaces with the
+# reflections of the one lamp in view (structure correlation 0.55 at 128 px, 0.62 at 256 px;
+# 0.63 and 0.70 with 1-9 m^2).
+NIGHT_LIGHTS = (1.0, 9.0)
 # Light-source size s_F as a fraction of the long side (paper: 0.5-2): at a night exposure the
 # lights are the scene's main light, and a glare as large as the frame would hide what they
 # light; a quarter to the whole long side (measured in docs/pipeline.md#the-night-preset).

@@ -32,23 +32,17 @@ bfloat16 are computed in float32 internally, float64 stays float64.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..params import Params
 from .._checks import check_finite, check_image, check_tensor
-from ..sampling import normal, uniform, unit_uniform
 from .color import safe_pow
 
 __all__ = [
     "XYZ_TO_CAM_MATRICES",
     "SRGB_TO_XYZ_D65",
-    "UnprocessParams",
-    "sample_unprocess_params",
-    "random_rgb_to_cam",
+    "cam_to_rgb",
+    "check_unprocess_params",
     "smoothstep",
     "inverse_smoothstep",
     "gamma_compression",
@@ -78,15 +72,6 @@ SRGB_TO_XYZ_D65: tuple[tuple[float, ...], ...] = (
     (0.0193339, 0.1191920, 0.9503041),
 )
 
-#: Sampling ranges (Brooks et al. 2019, Sec. 3 "White Balance" and "Digital Gain").
-RED_GAIN_RANGE = (1.9, 2.4)
-BLUE_GAIN_RANGE = (1.5, 1.9)
-BRIGHTNESS_NORMAL_MEAN = 0.8
-BRIGHTNESS_NORMAL_STD = 0.1
-#: The normal draw whose reciprocal is the brightness gain is clamped to this range so the gain
-#: stays finite and positive (0.3 and 1.5 are 5 and 7 standard deviations from the mean: the clamp
-#: changes the distribution by less than 3e-7 of its mass). Gains therefore lie in [1/1.5, 1/0.3].
-BRIGHTNESS_NORMAL_CLAMP = (0.3, 1.5)
 
 _EPS = 1e-8
 _GAMMA = 2.2
@@ -126,7 +111,7 @@ def _check_batched(x, name: str, channels: tuple[int, ...]) -> torch.Tensor:
     return x
 
 
-def _check_gain(value, name: str, batch: int) -> torch.Tensor:
+def check_gain(value, name: str, batch: int) -> torch.Tensor:
     check_tensor(value, name)
     if value.shape != (batch,):
         raise ValueError(f"{name}: expected shape ({batch},), got {tuple(value.shape)}")
@@ -135,129 +120,6 @@ def _check_gain(value, name: str, batch: int) -> torch.Tensor:
 
 # --------------------------------------------------------------------------------------------------
 # parameters
-
-
-@dataclass(frozen=True, eq=False)
-class UnprocessParams(Params):
-    """Per-sample parameters of the unprocessing pipeline (Brooks et al. 2019, Sec. 3).
-
-    Attributes
-    ----------
-    rgb_to_cam : torch.Tensor
-        ``(B, 3, 3)``, linear sRGB -> camera-linear colour matrix, each row summing to 1 (so white
-        maps to white). Its inverse ``cam_to_rgb`` is the camera's colour-correction matrix.
-    red_gain : torch.Tensor
-        ``(B,)``, white-balance gain of the red channel (forward ISP multiplies red by it).
-    blue_gain : torch.Tensor
-        ``(B,)``, white-balance gain of the blue channel.
-    brightness_gain : torch.Tensor
-        ``(B,)``, overall digital gain of the forward ISP (Brooks: ``1 / N(0.8, 0.1)``); the
-        inverse ISP divides the linear image by it.
-
-    The dataclass is frozen and compares by identity (``eq=False``: tensors have no boolean
-    equality). ``to_dict()`` / ``from_dict()`` (from :class:`~daynight_aug.params.Params`) give
-    JSON-safe nested lists for logging and replay.
-    """
-
-    rgb_to_cam: torch.Tensor
-    red_gain: torch.Tensor
-    blue_gain: torch.Tensor
-    brightness_gain: torch.Tensor
-
-    def __post_init__(self) -> None:
-        check_tensor(self.rgb_to_cam, "rgb_to_cam")
-        if self.rgb_to_cam.ndim != 3 or self.rgb_to_cam.shape[1:] != (3, 3):
-            raise ValueError(
-                f"rgb_to_cam: expected shape (B, 3, 3), got {tuple(self.rgb_to_cam.shape)}"
-            )
-        batch = self.rgb_to_cam.shape[0]
-        for name in ("red_gain", "blue_gain", "brightness_gain"):
-            _check_gain(getattr(self, name), name, batch)
-
-    @property
-    def cam_to_rgb(self) -> torch.Tensor:
-        """``(B, 3, 3)`` camera-linear -> linear sRGB matrix, ``inverse(rgb_to_cam)``.
-
-        Inverted in float64 (where the device supports it) and returned in ``rgb_to_cam``'s dtype.
-        Rows sum to 1, like ``rgb_to_cam``'s, since ``M 1 = 1`` implies ``M^-1 1 = 1``.
-        """
-        m = self.rgb_to_cam
-        work = torch.float32 if m.device.type == "mps" else torch.float64
-        return torch.linalg.inv(m.to(work)).to(m.dtype)
-
-    @property
-    def batch_size(self) -> int:
-        """The leading batch dimension ``B``."""
-        return self.rgb_to_cam.shape[0]
-
-
-def random_rgb_to_cam(batch_size: int, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Random linear-sRGB -> camera-linear matrices: ``(B, 3, 3)`` float32, generator's device.
-
-    Brooks et al. 2019, Sec. 3 "Color Correction": ``xyz_to_cam = sum_k w_k M_k`` over the four
-    reference matrices with weights ``w ~ U(0, 1)^4`` normalised to sum 1, then
-    ``rgb_to_cam = xyz_to_cam @ SRGB_TO_XYZ_D65`` with each row divided by its sum (white -> white).
-    """
-    batch_size = _check_batch_size(batch_size)
-    generator = _generator(generator)
-    dev = generator.device
-    # float64 sums and products in a fixed order (no BLAS, no FMA): the same bits on every CPU
-    weights = unit_uniform((batch_size, 4), generator)
-    weights = weights / (((weights[:, 0] + weights[:, 1]) + weights[:, 2]) + weights[:, 3])[:, None]
-    mats, srgb_to_xyz = np.array(XYZ_TO_CAM_MATRICES), np.array(SRGB_TO_XYZ_D65)
-    xyz_to_cam = sum(weights[:, k, None, None] * mats[k] for k in range(4))
-    rgb_to_cam = sum(xyz_to_cam[:, :, j, None] * srgb_to_xyz[j] for j in range(3))
-    rgb_to_cam = rgb_to_cam / ((rgb_to_cam[..., 0] + rgb_to_cam[..., 1]) + rgb_to_cam[..., 2])[..., None]
-    return torch.from_numpy(rgb_to_cam).float().to(dev)
-
-
-def _check_batch_size(batch_size) -> int:
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int):
-        raise TypeError(f"batch_size: expected an int, got {type(batch_size).__name__}")
-    if batch_size < 1:
-        raise ValueError(f"batch_size: expected an int >= 1, got {batch_size}")
-    return batch_size
-
-
-def _generator(generator) -> torch.Generator:
-    if generator is None:
-        g = torch.Generator()
-        g.seed()  # fresh non-deterministic seed for this generator only; global RNG untouched
-        return g
-    if not isinstance(generator, torch.Generator):
-        raise TypeError(
-            f"generator: expected a torch.Generator or None, got {type(generator).__name__}"
-        )
-    return generator
-
-
-def sample_unprocess_params(
-    batch_size: int, generator: torch.Generator | None = None, device="cpu"
-) -> UnprocessParams:
-    """Sample ``UnprocessParams`` for ``batch_size`` images (Brooks et al. 2019, Sec. 3).
-
-    - ``rgb_to_cam``: ``random_rgb_to_cam`` (random convex mix of the four XYZ->cam matrices times
-      sRGB->XYZ (D65), rows normalised to sum 1).
-    - ``red_gain ~ U(1.9, 2.4)``, ``blue_gain ~ U(1.5, 1.9)`` ("White Balance").
-    - ``brightness_gain = 1 / n`` with ``n ~ N(0.8, 0.1)`` clamped to ``[0.3, 1.5]``
-      (``BRIGHTNESS_NORMAL_CLAMP``, keeps the gain finite and positive) ("Digital Gain").
-
-    Randomness comes only from ``generator`` (a ``torch.Generator``; draws happen on its device,
-    then move to ``device``, so a seed gives the same numbers whatever ``device`` is, and on every
-    CPU: :mod:`daynight_aug.sampling`). With ``generator=None`` a private generator with a fresh
-    random seed is used (never the global RNG).
-    Draw order is fixed: CCM weights ``(B, 4)``, red ``(B,)``, blue ``(B,)``, normal ``(B,)``.
-
-    Returns float32 tensors on ``device``: ``rgb_to_cam (B, 3, 3)``, gains ``(B,)``.
-    """
-    batch_size = _check_batch_size(batch_size)
-    generator = _generator(generator)
-    rgb_to_cam = random_rgb_to_cam(batch_size, generator).cpu()
-    red = uniform(RED_GAIN_RANGE, batch_size, generator)
-    blue = uniform(BLUE_GAIN_RANGE, batch_size, generator)
-    n = normal(batch_size, generator, BRIGHTNESS_NORMAL_MEAN, BRIGHTNESS_NORMAL_STD, torch.float64)
-    brightness = (1.0 / n.clamp(*BRIGHTNESS_NORMAL_CLAMP)).float()
-    return UnprocessParams(rgb_to_cam, red, blue, brightness).to(device)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -355,7 +217,7 @@ def safe_invert_gains(
     b = image.shape[0]
     for name, g in (("red_gain", red_gain), ("blue_gain", blue_gain),
                     ("brightness_gain", brightness_gain)):
-        _check_gain(g, name, b)
+        check_gain(g, name, b)
     x = _up(image)
     g = _inverse_gains(red_gain, blue_gain, brightness_gain, x)
     gray = (x[:, 0:1] + x[:, 1:2] + x[:, 2:3]) / 3  # explicit: batch-size independent bits
@@ -381,7 +243,7 @@ def apply_gains(
     b = raw.shape[0]
     for name, g in (("red_gain", red_gain), ("blue_gain", blue_gain),
                     ("brightness_gain", brightness_gain)):
-        _check_gain(g, name, b)
+        check_gain(g, name, b)
     x = _up(raw)
     r, bl, k = (_per_sample(g, x) for g in (red_gain, blue_gain, brightness_gain))
     one = torch.ones_like(r)
@@ -475,15 +337,27 @@ def demosaic(raw: torch.Tensor) -> torch.Tensor:
 # pipelines
 
 
+def cam_to_rgb(rgb_to_cam: torch.Tensor) -> torch.Tensor:
+    """``(B, 3, 3)`` camera-linear -> linear sRGB matrices, ``inverse(rgb_to_cam)``.
+
+    Inverted in float64 (where the device supports it) and returned in ``rgb_to_cam``'s dtype.
+    Rows sum to 1, like ``rgb_to_cam``'s, since ``M 1 = 1`` implies ``M^-1 1 = 1``.
+    """
+    work = torch.float32 if rgb_to_cam.device.type == "mps" else torch.float64
+    return torch.linalg.inv(rgb_to_cam.to(work)).to(rgb_to_cam.dtype)
+
+
 def check_unprocess_params(params, batch: int, name: str = "params") -> None:
-    """Raise ``TypeError``/``ValueError`` naming ``name`` unless ``params`` is an
-    :class:`UnprocessParams` record of ``batch`` samples with a finite ``rgb_to_cam`` and finite
-    positive gains (reads the record's values: a host sync where it is on CUDA)."""
-    if not isinstance(params, UnprocessParams):
-        raise TypeError(f"{name}: expected UnprocessParams, got {type(params).__name__}")
-    if params.batch_size != batch:
+    """Raise ``TypeError``/``ValueError`` naming ``name`` unless ``params`` is an unprocessing
+    record of ``batch`` samples (e.g. :class:`daynight_aug.transforms.unprocessing.UnprocessParams`:
+    ``rgb_to_cam`` (B, 3, 3) and ``red_gain``, ``blue_gain``, ``brightness_gain`` (B,)) with a
+    finite ``rgb_to_cam`` and finite positive gains (reads the values: a host sync on CUDA)."""
+    fields = ("rgb_to_cam", "red_gain", "blue_gain", "brightness_gain")
+    if not all(isinstance(getattr(params, f, None), torch.Tensor) for f in fields):
+        raise TypeError(f"{name}: expected an unprocessing record ({', '.join(fields)}), got {type(params).__name__}")
+    if params.rgb_to_cam.ndim != 3 or tuple(params.rgb_to_cam.shape) != (batch, 3, 3):
         raise ValueError(
-            f"{name}: expected batch size {batch} (the image's), got {params.batch_size}"
+            f"{name}: expected batch size {batch} (the image's), got {params.rgb_to_cam.shape[0]} (rgb_to_cam of shape {tuple(params.rgb_to_cam.shape)})"
         )
     gains = (params.red_gain, params.blue_gain, params.brightness_gain)
     ok = bool(torch.isfinite(params.rgb_to_cam).all()) and all(
@@ -494,7 +368,7 @@ def check_unprocess_params(params, batch: int, name: str = "params") -> None:
 
 
 def unprocess(
-    image: torch.Tensor, params: UnprocessParams, mosaic: bool = True, check_input: bool = True
+    image: torch.Tensor, params, mosaic: bool = True, check_input: bool = True
 ) -> torch.Tensor:
     """Inverse ISP: sRGB-encoded image -> camera-linear raw (Brooks et al. 2019, Sec. 3).
 
@@ -509,7 +383,7 @@ def unprocess(
     image : torch.Tensor
         sRGB-encoded, ``(B, 3, H, W)`` or ``(3, H, W)``, values in [0, 1], finite; float32, float64,
         float16 or bfloat16.
-    params : UnprocessParams
+    params : UnprocessParams (:mod:`daynight_aug.transforms.unprocessing`)
         Batch size ``B`` (1 for an unbatched image).
     mosaic : bool
         True (default): return the packed RGGB mosaic ``(B, 4, ceil(H/2), ceil(W/2))``, channels
@@ -568,7 +442,7 @@ def _check_size(size, raw: torch.Tensor) -> tuple[int, int]:
 
 
 def process(
-    raw: torch.Tensor, params: UnprocessParams, size: tuple[int, int] | None = None, check_input: bool = True
+    raw: torch.Tensor, params, size: tuple[int, int] | None = None, check_input: bool = True
 ) -> torch.Tensor:
     """Forward ISP: camera-linear raw -> sRGB-encoded image (Brooks et al. 2019, Sec. 3).
 
@@ -587,7 +461,7 @@ def process(
         Camera-linear, finite (values outside [0, 1], e.g. from noise, are allowed; they are
         clipped after the gains). Packed RGGB ``(B, 4, h, w)`` (R, Gr, Gb, B) or full 3-channel
         ``(B, 3, H, W)``; also unbatched ``(4, h, w)`` / ``(3, H, W)``.
-    params : UnprocessParams
+    params : UnprocessParams (:mod:`daynight_aug.transforms.unprocessing`)
         The parameters ``unprocess`` used, batch size ``B``.
     size : (int, int) or None
         Original image size ``(H, W)``; for a mosaic ``H`` is ``2h`` or ``2h - 1`` (``W`` likewise).
@@ -632,5 +506,5 @@ def _process(batched: torch.Tensor, params, size: tuple[int, int]) -> torch.Tens
     x = apply_gains(x, params.red_gain, params.blue_gain, params.brightness_gain).clamp(0.0, 1.0)
     if x.shape[1] == 4:
         x = demosaic(x)[..., : size[0], : size[1]]
-    linear = apply_ccm(x, params.cam_to_rgb).clamp(0.0, 1.0)
+    linear = apply_ccm(x, cam_to_rgb(params.rgb_to_cam)).clamp(0.0, 1.0)
     return smoothstep(gamma_compression(linear)).clamp(0.0, 1.0).to(batched.dtype)

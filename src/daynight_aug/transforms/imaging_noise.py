@@ -14,6 +14,7 @@ from ..functional import unprocess as unprocessing
 from ..params import check_record
 from .base import RandomTransform
 from .records import UNPROCESS_COLUMNS, ImagingNoiseParams
+from .unprocessing import UnprocessParams
 from .samplers import ImagingNoiseSampler
 from .settings import ISP_MODELS, NOISE_COMPOSITIONS, ImagingNoiseConfig  # noqa: F401  (their old home)
 
@@ -130,7 +131,7 @@ class ImagingNoise(RandomTransform):
         and with ``isp="unprocess"`` the unprocessing parameters (:data:`UNPROCESS_COLUMNS`)."""
         super().check_params(params, name)
         if self.isp == "unprocess":
-            if not isinstance(params.isp, unprocessing.UnprocessParams):
+            if not isinstance(params.isp, UnprocessParams):
                 raise TypeError(f"{name}.isp: expected unprocessing parameters (UnprocessParams) for isp='unprocess', got {type(params.isp).__name__}")
             check_record(params.isp, f"{name}.isp", UNPROCESS_COLUMNS)
 

@@ -9,9 +9,9 @@ import torch
 
 from .._checks import FINITE, NON_NEGATIVE, POSITIVE, UNIT, Interval
 from ..cameras import TUKEY_LAMBDA_RANGE
-from ..functional import unprocess
 from ..params import Column, Params, column
 from .settings import BLUR_SIGMA, FRACTION
+from .unprocessing import UnprocessParams
 
 B, N = ("B",), ("B", "N")
 
@@ -81,16 +81,16 @@ class ImagingNoiseParams(Params):
     tukey_lambda: torch.Tensor = column("Tukey-lambda shape", within=Interval(*TUKEY_LAMBDA_RANGE))
     row_scale: torch.Tensor = column("row-noise sigma", within=NON_NEGATIVE, unit="DN")
     noise_seed: torch.Tensor = column("seed of this sample's counter-based noise uniforms", "int", within=NON_NEGATIVE)
-    isp: unprocess.UnprocessParams | None = None
+    isp: UnprocessParams | None = None
 
-    nested = {"isp": unprocess.UnprocessParams}
+    nested = {"isp": UnprocessParams}
     # Format 3: noise from counter-based uniforms of noise_seed (older records seeded torch
     # generator streams). Format 4: one row-noise offset per sensor row (format 3: per row and
     # channel). Replaying an older record would give other noise, so it is refused.
     oldest_format = 4
 
 
-# The unprocessing record's fields (``functional.unprocess.UnprocessParams``), as ImagingNoise checks them.
+# The unprocessing record's fields (``transforms.unprocessing.UnprocessParams``), as ImagingNoise checks them.
 UNPROCESS_COLUMNS = {
     "rgb_to_cam": Column("sRGB-to-camera colour matrix", shape=("B", 3, 3), within=FINITE),
     "red_gain": Column("white-balance red gain", within=POSITIVE),

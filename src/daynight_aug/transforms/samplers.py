@@ -16,11 +16,11 @@ import torch
 
 from .._rng import draw_seeds
 from ..cameras import ProfileTable
-from ..functional import unprocess
 from ..optics.light_source import LIGHT_TYPES
 from ..sampling import bernoulli, categorical, log_uniform, uniform, unit_uniform
 from .records import BrightnessPeakParams, ImagingNoiseParams
 from .settings import BrightnessPeakConfig, ImagingNoiseConfig
+from .unprocessing import sample_unprocess_params
 
 
 def sample_cct(batch: int, generator) -> torch.Tensor:
@@ -101,7 +101,7 @@ class ImagingNoiseSampler:
         gain = log_uniform(self.settings.gain_range, b, generator, torch.float64)
         camera_index = torch.randint(len(self.profiles), (b,), generator=generator)
         draw = self.profiles.sample(camera_index, gain, generator)
-        isp = unprocess.sample_unprocess_params(b, generator) if self.settings.isp == "unprocess" else None
+        isp = sample_unprocess_params(b, generator) if self.settings.isp == "unprocess" else None
         return ImagingNoiseParams(
             ratio=ratio,
             gain=gain.float(),
