@@ -73,11 +73,13 @@ def test_kernel_equals_the_torch_path_on_a_real_photo(motorcycle_small, shading_
         out = bp.apply(image, params, **aux)
         assert_close(out, torch_path(monkeypatch, bp.apply, image, params, **aux))
         # the reflections themselves (linear radiance, up to tens of white levels): relative
-        # 5e-5 (the torch path upsamples with OpenCV, which places samples in float64)
+        # 1e-4 (the torch path upsamples with OpenCV, which places samples in float64; the
+        # kernel's float32 bilinear weights differ by ~1e-7, times a highlight's edge of up to
+        # ~40 white levels: measured at most 5.3e-5 over these keys and scales)
         lights = bp.light_sources(params, "cpu")
         fused = bp.reflections(image, params, lights, depth, k[None])
         reference = torch_path(monkeypatch, bp.reflections, image, params, lights, depth, k[None])
-        assert fused.max() > 0.01 and ((fused - reference).abs() <= 5e-5 * (1 + reference.abs())).all()
+        assert fused.max() > 0.01 and ((fused - reference).abs() <= 1e-4 * (1 + reference.abs())).all()
     assert len(calls) == 6
 
 
