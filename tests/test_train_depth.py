@@ -159,7 +159,9 @@ def test_keyed_nights_do_not_depend_on_the_batch(tmp_path, tiny_sequence):
 
 def test_synthetic_training_lowers_the_loss_and_beats_the_untrained_net(tmp_path):
     train_set = datasets.SyntheticSequence(frames=10, height=SIZE[0], width=SIZE[1])
-    trainer = make_trainer(tmp_path, train_set, steps=12, lr=3e-4)
+    # compensation off: this checks that the trainer learns (12 steps are too few to also learn
+    # through the nights, whose draws then decide the held-out score; they have tests of their own)
+    trainer = make_trainer(tmp_path, train_set, steps=12, lr=3e-4, compensation_start=12)
     test_set, max_depth, median = evaluation.test_set("synthetic", None, *SIZE)
     test_set = test_set[:4]
     before = evaluation.evaluate(trainer.depth, test_set, max_depth, median)["abs_rel"]
