@@ -92,6 +92,21 @@ def load_average() -> str:
         return "load average unknown"
 
 
+def vector_isa() -> str:
+    """The vector instruction sets that decide which math libraries' code paths run: torch's ATen
+    CPU capability and the ``/proc/cpuinfo`` flags avx512f, avx2, fma, neon/asimd present."""
+    flags: set[str] = set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    flags.update(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    present = [name for name in ("avx512f", "avx2", "fma", "neon", "asimd") if name in flags]
+    return f"ATen CPU capability {torch.backends.cpu.get_cpu_capability()}, flags {' '.join(present) or 'none of avx512f/avx2/fma/neon'}"
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -99,26 +114,34 @@ def machine() -> str:
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, OpenCV {cv2.__version__}"
+    return f"{cpu}, {os.cpu_count()} cores, {vector_isa()}, torch {torch.__version__}, OpenCV {cv2.__version__}"
 
 
 def print_table(title: str, rows: list[tuple[str, float]], reference: dict[str, float]) -> None:
     """Rows of (name, images/s) with ratios against the named reference rows."""
     print(f"\n{title}")
-    header = f"  {'transform':44s} {'img/s':>9s}" + "".join(f" {'x ' + k:>14s}" for k in reference)
+    widths = [max(14, len(k) + 2) for k in reference]
+    header = f"  {'transform':44s} {'img/s':>9s}" + "".join(f" {'x ' + k:>{n}s}" for k, n in zip(reference, widths))
     print(header)
     for name, rate in rows:
-        ratios = "".join(f" {rate / ref:14.2f}" for ref in reference.values())
+        ratios = "".join(f" {rate / ref:{n}.2f}" for ref, n in zip(reference.values(), widths))
         print(f"  {name:44s} {rate:9.1f}{ratios}")
 
 
 def demo_inputs(height: int, width: int) -> tuple[torch.Tensor, np.ndarray]:
-    """The demo photo resized to ``height x width``: a float32 (3, H, W) tensor and HWC uint8."""
+    """The demo photo resized to ``height x width``: a float32 (3, H, W) tensor and HWC uint8
+    (Albumentations' float32 feed is :func:`float_feed` of the latter)."""
     from daynight_aug.io import default_photo
 
     tensor = F.interpolate(default_photo()[None], size=(height, width), mode="bilinear", align_corners=False)
     tensor = tensor[0].clamp(0, 1)
     return tensor, (tensor.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+
+
+def float_feed(uint8: np.ndarray) -> np.ndarray:
+    """The float32 HWC image in [0, 1] that Albumentations takes as its other feed (its
+    transforms run different code on float32 than on uint8, at different speeds)."""
+    return uint8.astype(np.float32) / np.float32(255.0)
 
 
 def start(description: str, configure=None):

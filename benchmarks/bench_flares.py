@@ -8,7 +8,7 @@ re-rendered from depth (a level road 1.65 m below a KITTI-like camera, and a wal
 the horizon), the paper's sampling once more on the torch path (``DAYNIGHT_AUG_KERNELS=0``:
 whole-frame grid_sample, kornia blur, whole-frame Eq. 4, what CUDA runs), against RandomSunFlare
 with its defaults and with method="physics_based". BrightnessPeak runs on float32 (3, H, W)
-tensors, Albumentations on uint8 HWC arrays. The rows of a table are timed in turn
+tensors, Albumentations on HWC arrays, uint8 and float32 in [0, 1] (``_timing.float_feed``). The rows of a table are timed in turn
 (``_timing.interleaved``), after every bank item's working copy is prepared; each table prints
 the load average. The light-source bank is built (or loaded from the cache) before timing;
 building it is timed on its own line.
@@ -23,7 +23,7 @@ import time
 
 import torch
 
-from _timing import demo_inputs, interleaved, load_average, print_table, set_threads, start
+from _timing import demo_inputs, float_feed, interleaved, load_average, print_table, set_threads, start
 
 from daynight_aug import BrightnessPeak
 from daynight_aug.flares import ProceduralBank
@@ -31,7 +31,7 @@ from daynight_aug.functional import cpu
 from daynight_aug.functional.camera import default_intrinsics, flat_ground_depth
 
 SIZES = [(256, 768), (375, 1242)]
-TARGET = 0.75  # issue 9: BrightnessPeak, paper defaults, no depth, >= 0.75x RandomSunFlare(), one thread
+TARGET = 1.0  # issue 21: BrightnessPeak, paper defaults, no depth, >= 1x RandomSunFlare(), one thread
 PAPER = "daynight_aug BrightnessPeak paper (1-4 lights)"
 SUNFLARE = "albumentations RandomSunFlare()"
 
@@ -104,14 +104,17 @@ def main() -> None:
                 "daynight_aug BrightnessPeak paper, torch path": torch_path(lambda x: bp(x, generator=g)),
             }
             fns = {n: (lambda f=f: f(tensor)) for n, f in variants.items()}
+            float32 = float_feed(uint8)
             for name, t in [(SUNFLARE, A.RandomSunFlare(p=1.0)), ("albumentations RandomSunFlare(physics_based)", A.RandomSunFlare(p=1.0, method="physics_based"))]:
-                fns[name] = lambda t=t: t(image=uint8)
+                fns[f"{name} uint8"] = lambda t=t: t(image=uint8)
+                fns[f"{name} float32"] = lambda t=t: t(image=float32)
             rates = interleaved(fns, seconds=args.seconds * len(fns))
-            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), {"SunFlare": rates[SUNFLARE]})
+            reference = {f"SunFlare {feed}": rates[f"{SUNFLARE} {feed}"] for feed in ("uint8", "float32")}
+            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), reference)
             if threads == 1:
-                ratio = rates[PAPER] / rates[SUNFLARE]
+                ratio = rates[PAPER] / max(reference.values())
                 verdict = "met" if ratio >= TARGET else "not met"
-                print(f"  target: paper, no depth >= {TARGET}x RandomSunFlare(), one thread: {ratio:.2f}x, {verdict}")
+                print(f"  target: paper, no depth >= {TARGET}x RandomSunFlare() (its faster feed), one thread: {ratio:.2f}x, {verdict}")
 
 
 if __name__ == "__main__":

@@ -6,11 +6,12 @@ DayToNight is forced to apply both stages (probabilities 1) with the default Bri
 ImagingNoise, with reflections re-rendered from depth (a level road 1.65 m below a KITTI-like
 camera, ``bench_flares.road_scene``) and without depth, on float32 (3, H, W) tensors and on
 uint8 HWC arrays through the Albumentations adapter. The chain is
-Compose([RandomSunFlare(p=1), ISONoise(p=1), RandomBrightnessContrast(p=1)]) on uint8. "torch
+Compose([RandomSunFlare(p=1), ISONoise(p=1), RandomBrightnessContrast(p=1)]) fed uint8 and fed
+float32 in [0, 1] (``_timing.float_feed``); the target compares with the faster feed. "torch
 path" is the same DayToNight with the fused CPU kernels switched off (``DAYNIGHT_AUG_KERNELS=0``,
 what CUDA and the fallback run). Rows are timed in turn after every bank item is prepared and
 each row has run once (``_timing.interleaved``); each table prints the load average, the ratios
-to the chain and the issue-9 target (>= 1x the chain, one thread), then the aten ops and
+to the chain on each feed and the issue-21 target (>= 1x the chain's faster feed, one thread), then the aten ops and
 full-image passes of one call (``_timing.passes_per_call``). Sizes 768x256 and 1242x375. On a
 machine with CUDA, also a batch of 12x3x256x768 on the GPU (milliseconds per batch; target < 2 ms).
 """
@@ -22,7 +23,7 @@ import time
 
 import torch
 
-from _timing import demo_inputs, interleaved, load_average, passes_per_call, print_table, set_threads, start
+from _timing import demo_inputs, float_feed, interleaved, load_average, passes_per_call, print_table, set_threads, start
 from bench_flares import road_scene
 
 from daynight_aug import BrightnessPeak, DayToNight, ImagingNoise
@@ -30,7 +31,7 @@ from daynight_aug.flares import ProceduralBank
 from daynight_aug.functional import cpu
 
 SIZES = [(256, 768), (375, 1242)]
-TARGET = "target (issue 9): DayToNight with reflections >= 1x the chain, one thread"
+TARGET = "target (issue 21): DayToNight with reflections >= 1x the chain (its faster feed), one thread"
 
 
 def both_stages(bank) -> DayToNight:
@@ -81,6 +82,7 @@ def main() -> None:
     chain = A.Compose([A.RandomSunFlare(p=1.0), A.ISONoise(p=1.0), A.RandomBrightnessContrast(p=1.0)])
     for h, w in SIZES:
         tensor, uint8 = demo_inputs(h, w)
+        float32 = float_feed(uint8)
         scene = road_scene(h, w)
         for threads in args.threads:
             set_threads(threads)
@@ -93,11 +95,12 @@ def main() -> None:
                 "daynight_aug DayToNight + refl., torch path": kernels_off(with_depth),
                 "daynight_aug DayToNight, no depth": lambda: pipeline(tensor, generator=g),
                 "daynight_aug DayToNight via Albumentations": lambda: albu(image=uint8),
-                "albumentations SunFlare+ISONoise+BrightContr": lambda: chain(image=uint8),
+                "albumentations SunFlare+ISONoise+BrightContr uint8": lambda: chain(image=uint8),
+                "albumentations SunFlare+ISONoise+BrightContr float32": lambda: chain(image=float32),
             }
             rates = interleaved(rows, args.seconds)
-            chain_rate = rates["albumentations SunFlare+ISONoise+BrightContr"]
-            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), {"chain": chain_rate})
+            reference = {f"chain {feed}": rates[f"albumentations SunFlare+ISONoise+BrightContr {feed}"] for feed in ("uint8", "float32")}
+            print_table(f"{w}x{h}, {threads} thread(s), {load_average()}", list(rates.items()), reference)
             if threads == args.threads[0]:
                 for name in ("daynight_aug DayToNight + reflections", "daynight_aug DayToNight + refl., torch path"):
                     ops, passes = passes_per_call(rows[name], h * w)
