@@ -100,8 +100,8 @@ class DayToNight(RandomStages):
     """
 
     stages = (("bpg", "bpg_probability"), ("ing", "ing_probability"))
-    bpg_probability = Probability()
-    ing_probability = Probability()
+    bpg_probability = Probability("Probability that BrightnessPeak fires for a sample; set it to any real number in [0, 1].")
+    ing_probability = Probability("Probability that ImagingNoise fires for a sample; set it to any real number in [0, 1].")
 
     def __init__(self, bpg=None, ing=None, bpg_probability: float = 0.5, ing_probability: float = 0.5, seed=None):
         settings = DayToNightConfig(bpg_probability=bpg_probability, ing_probability=ing_probability)

@@ -178,6 +178,9 @@ class Probability:
     """A stage's firing probability as an attribute: any real number in [0, 1], checked on every
     assignment (``check_probability``), stored as ``_<name>``."""
 
+    def __init__(self, doc: str = ""):
+        self.__doc__ = doc
+
     def __set_name__(self, owner, name: str) -> None:
         self.name, self.slot = name, f"_{name}"
 
