@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daynight_aug.functional import cpu, geometry
+from daynight_aug.functional import cpu
 from daynight_aug.functional import ground as ground_fit
 from daynight_aug.functional.geometry import (
     backproject,

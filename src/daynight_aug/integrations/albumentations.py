@@ -92,6 +92,7 @@ import cv2
 import numpy as np
 import torch
 
+from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 from .._config import check_key
@@ -151,7 +152,7 @@ class DayToNight(ImageOnlyTransform):
         pipeline=None,
         p: float = 1.0,
         intrinsics=None,
-        camera_height: float | None = 1.65,
+        camera_height: float | None = DEFAULT_CAMERA_HEIGHT,
         flat_ground: bool = False,
         depth_key: str = "depth",
         intrinsics_key: str = "intrinsics",

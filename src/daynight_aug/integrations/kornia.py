@@ -54,6 +54,7 @@ import dataclasses
 
 import torch
 
+from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 from .._rng import draw_seeds
@@ -86,7 +87,7 @@ class DayToNight(IntensityAugmentationBase2D):
 
     def __init__(
         self, pipeline=None, p: float = 1.0, p_batch: float = 1.0, same_on_batch: bool = False, keepdim: bool = False,
-        *, camera_height: float | None = 1.65, flat_ground: bool = False, **pipeline_kwargs,
+        *, camera_height: float | None = DEFAULT_CAMERA_HEIGHT, flat_ground: bool = False, **pipeline_kwargs,
     ):
         super().__init__(p=p, p_batch=p_batch, same_on_batch=same_on_batch, keepdim=keepdim)
         self.pipeline = _pipeline.DayToNight.from_any(pipeline, **pipeline_kwargs)

@@ -76,6 +76,7 @@ if older_than(torchvision.__version__, (0, 21)) or not hasattr(v2.Transform, "ma
 
 import torch
 
+from ..functional.camera import DEFAULT_CAMERA_HEIGHT
 from .. import pipeline as _pipeline
 from .._checks import check_bool
 from .._rng import draw_seeds, generator_from_state, generator_state
@@ -268,7 +269,7 @@ class DayToNight(v2.Transform):
     _transformed_types = (torch.Tensor, PIL.Image.Image)
 
     def __init__(
-        self, pipeline=None, *, intrinsics=None, camera_height: float | None = 1.65, flat_ground: bool = False,
+        self, pipeline=None, *, intrinsics=None, camera_height: float | None = DEFAULT_CAMERA_HEIGHT, flat_ground: bool = False,
         generator: torch.Generator | None = None, avoid_labels: bool = False, **pipeline_kwargs,
     ):
         super().__init__()
