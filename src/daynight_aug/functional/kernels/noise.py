@@ -137,14 +137,18 @@ def poisson_finish(lam, u, column, cdf, columns):
 
 
 @jit
-def _indices_(lam, exact_below, dark, out):
-    """``out[:n]`` = the indices ``x`` with ``lam[x] < exact_below`` (``dark``) or ``>=`` (not);
-    returns ``n``. Branch-free compaction."""
-    n = 0
+def _split_(lam, exact_below, dark, bright):
+    """Indices of the elements with ``lam < exact_below`` into ``dark`` and the others into
+    ``bright``, in order (branch-free compaction); returns ``(n_dark, n_bright)``."""
+    n_dark = 0
+    n_bright = 0
     for x in range(lam.size):
-        out[n] = x
-        n += np.int64((lam[x] < exact_below) == dark)
-    return n
+        is_dark = np.int32(lam[x] < exact_below)
+        dark[n_dark] = x
+        bright[n_bright] = x
+        n_dark += is_dark
+        n_bright += np.int32(1) - is_dark
+    return n_dark, n_bright
 
 
 @jit(error_model="numpy")  # lets the division by k vectorise
@@ -153,77 +157,62 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
     ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers.
+    ``work`` (4, width) float32 and ``index`` (4, width) int32 are work buffers. The row's
+    elements are first split by regime, so each runs only its own sampler:
 
-    * Below ``exact_below``, exact inversion ``X = min{k : F(k; lam) > u}``: the code table's
-      cell of ``(lam, u)`` gives ``X`` where it is unambiguous (looked up for the whole row where
-      a quarter of it or more is that dark, else for the gathered elements). In an ambiguous cell
+    * Below ``exact_below`` (the dark ones), exact inversion ``X = min{k : F(k; lam) > u}``: the
+      code table's cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
       (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
       bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
       are finished exactly by :func:`poisson_finish`.
-    * At and above it, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``: vectorised over the row and
-      blended in where a quarter of it or more is that bright, else over the gathered elements.
+    * At and above it (the bright ones), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised
+      over their gathered uniforms.
     """
     lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
-    cell, pending, bright = index[0], index[1], index[2]
-    rows = code.size // CODE_U_BINS
-    top = np.float32(rows - 2)  # bright elements look up a valid cell too, then are overwritten
-    n_dark = 0
+    dark, bright, cell, pending = index[0], index[1], index[2], index[3]
     for x in range(value.size):  # vectorised
         lam[x] = max(value[x] / k, np.float32(0.0))
-        row = np.int64(min(lam[x] * _INV_STEP, top))
-        cell[x] = row * CODE_U_BINS + np.int64(u[x] * _CODE_U_BINS)
-        n_dark += np.int64(lam[x] < exact_below)
+    n_dark, n_bright = _split_(lam, exact_below, dark, bright)
+    # exact regime: each loop does one thing, so the gather and the arithmetic stay apart
+    for i in range(n_dark):
+        x = dark[i]
+        cell[i] = np.int32(lam[x] * _INV_STEP) * np.int32(CODE_U_BINS) + np.int32(u[x] * _CODE_U_BINS)
+    for i in range(n_dark):
+        cell[i] = code[cell[i]]
     n_pending = 0
-    if 4 * n_dark >= value.size:  # many: one load each, no branch (the comparisons are unpredictable)
-        for x in range(value.size):
-            c = code[cell[x]]
-            value[x] = np.float32(c) * k
-            cell[x] = -1 - c  # the lower bracket, read where the cell is ambiguous
-            pending[n_pending] = x
-            n_pending += np.int64((c < 0) & (lam[x] < exact_below))
-    elif n_dark:  # a few (the shadows of a day frame): gathered first
-        n = _indices_(lam, exact_below, True, bright)  # free here: this row takes the whole-row Gaussian
-        for i in range(n):
-            x = bright[i]
-            c = code[cell[x]]
-            value[x] = np.float32(c) * k
-            cell[x] = -1 - c
-            pending[n_pending] = x
-            n_pending += np.int64(c < 0)
-    n_bright = value.size - n_dark
-    if 4 * n_bright >= value.size:  # many: over the whole row, vectorised, then blended in
-        normal_quantile_(u, scratch, z)
-        for x in range(value.size):
-            gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
-            value[x] = value[x] if lam[x] < exact_below else gaussian
-    elif n_bright:  # a few (a night's lights): gathered
-        n = _indices_(lam, exact_below, False, bright)
-        for i in range(n):
-            gathered[i] = u[bright[i]]
-        normal_quantile_(gathered[:n], scratch[:n], z[:n])
-        for i in range(n):
-            x = bright[i]
-            value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
+    for i in range(n_dark):
+        c = cell[i]
+        value[dark[i]] = np.float32(c) * k
+        pending[n_pending] = i
+        n_pending += np.int32(c < 0)
     stride = np.uint64(columns)
     n_finish = 0
-    for i in range(n_pending):  # the ambiguous cells, by the same branch-free search
-        x = pending[i]
+    for j in range(n_pending):  # the ambiguous cells, by the same branch-free search
+        i = pending[j]
+        x = dark[i]
         row = np.uint64(lam[x] * _INV_STEP)
         u64 = np.float64(u[x])
         at = row * stride
-        start = at + np.uint64(cell[x] + SHIFT_TERMS)
+        start = at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
         # two steps up the (non-decreasing) row from three independent loads
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
         column = start - at + np.uint64(below_0) + np.uint64(below_1)
         value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
-        pending[n_finish] = x  # overwrites only entries already read
-        cell[x] = column
-        n_finish += np.int64((below_1 & below_2) | (cdf[at + stride + column] <= u64))
-    for i in range(n_finish):
-        x = pending[i]
-        value[x] = poisson_finish(lam[x], u[x], cell[x], cdf, columns) * k
+        pending[n_finish] = i  # overwrites only entries already read
+        cell[i] = np.int32(column)
+        n_finish += np.int32((below_1 & below_2) | (cdf[at + stride + column] <= u64))
+    for j in range(n_finish):
+        i = pending[j]
+        x = dark[i]
+        value[x] = poisson_finish(lam[x], u[x], cell[i], cdf, columns) * k
+    # Gaussian regime
+    for i in range(n_bright):
+        gathered[i] = u[bright[i]]
+    normal_quantile_(gathered[:n_bright], scratch[:n_bright], z[:n_bright])
+    for i in range(n_bright):
+        x = bright[i]
+        value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
 
 
 @jit
@@ -255,7 +244,7 @@ def noise_chain(
     scratch = np.empty(width, np.float32)
     scratch_2 = np.empty(width, np.float32)
     work = np.empty((4, width), np.float32)
-    index = np.empty((3, width), np.int64)
+    index = np.empty((4, width), np.int32)
     columns = cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
