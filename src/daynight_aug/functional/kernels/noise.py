@@ -109,31 +109,40 @@ def exp_minus(h):
 
 
 @jit
-def poisson_finish(lam, u, column, cdf, columns):
-    """``min{k >= column - 7 : F(k; lam) > u}`` (float64; ``column`` a CDF-table column at or
-    below the answer's), as ``noise._exact_poisson_finish``: with ``lam = lam_j + h``,
-    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)``, the terms ``i >= 7`` dropped (< 1e-14).
-    ``cdf`` is the flattened CDF table, ``columns`` its row length."""
-    scaled = np.float64(lam * _INV_STEP)
-    row = np.uint64(scaled)
-    h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
-    at = row * np.uint64(columns) + np.uint64(column)
-    weight = exp_minus(h)  # P(0; h), then P(i; h) = P(i - 1; h) h / i
-    cdf_k = weight * cdf[at]
-    cdf_below = weight * cdf[at - np.uint64(1)]
+def poisson_finish_(lam, u, column, cdf, columns, out, wide, at):
+    """``out[j] = min{k >= column[j] - 7 : F(k; lam[j]) > u[j]}`` for the ``n`` elements of
+    the 1-D ``lam``, ``u`` (float32) and ``column`` (CDF-table columns at or below the answers'),
+    as ``noise._exact_poisson_finish``: with ``lam = lam_j + h``,
+    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)``, the terms ``i >= 7`` dropped (< 1e-14), in
+    float64. ``cdf`` is the flattened CDF table, ``columns`` its row length; ``wide`` (4, n)
+    float64 and ``at`` (n,) uint64 are work buffers. Each term is one pass over the elements,
+    so their table reads overlap; the search up from the sums comes last."""
+    n = lam.size
+    h, weight, cdf_k, cdf_below = wide[0, :n], wide[1, :n], wide[2, :n], wide[3, :n]
+    for j in range(n):
+        scaled = np.float64(lam[j] * _INV_STEP)
+        row = np.uint64(scaled)
+        h[j] = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
+        at[j] = row * np.uint64(columns) + np.uint64(column[j])
+        weight[j] = exp_minus(h[j])  # P(0; h), then P(i; h) = P(i - 1; h) h / i
+        cdf_k[j] = weight[j] * cdf[at[j]]
+        cdf_below[j] = weight[j] * cdf[at[j] - np.uint64(1)]
     for i in range(1, SHIFT_TERMS):
-        weight = weight * h * _INV_INTEGER[i]
-        cdf_k += weight * cdf[at - np.uint64(i)]
-        cdf_below += weight * cdf[at - np.uint64(i + 1)]
-    pmf = cdf_k - cdf_below
-    mean = np.float64(row) * TABLE_LAMBDA_STEP + h
-    u64 = np.float64(u)
-    k = np.int64(column) - SHIFT_TERMS
-    while cdf_k <= u64:
-        k += 1
-        pmf = pmf * (mean / k)
-        cdf_k += pmf
-    return np.float32(k)
+        for j in range(n):
+            weight[j] = weight[j] * h[j] * _INV_INTEGER[i]
+            cdf_k[j] += weight[j] * cdf[at[j] - np.uint64(i)]
+            cdf_below[j] += weight[j] * cdf[at[j] - np.uint64(i + 1)]
+    for j in range(n):
+        pmf = cdf_k[j] - cdf_below[j]
+        mean = np.floor(np.float64(lam[j] * _INV_STEP)) * TABLE_LAMBDA_STEP + h[j]
+        u64 = np.float64(u[j])
+        k = np.int64(column[j]) - SHIFT_TERMS
+        total = cdf_k[j]
+        while total <= u64:
+            k += 1
+            pmf = pmf * (mean / k)
+            total += pmf
+        out[j] = np.float32(k)
 
 
 @jit
@@ -152,12 +161,13 @@ def _split_(lam, exact_below, dark, bright):
 
 
 @jit(error_model="numpy")  # lets the division by k vectorise
-def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
+def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide, at):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
     ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (4, width) float32 and ``index`` (4, width) int32 are work buffers. The row's
+    ``work`` (4, width) float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and
+    ``at`` (width,) uint64 are work buffers. The row's
     elements are first split by regime, so each runs only its own sampler:
 
     * Below ``exact_below`` (the dark ones), exact inversion ``X = min{k : F(k; lam) > u}``: the
@@ -165,7 +175,7 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
       (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
       bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
-      are finished exactly by :func:`poisson_finish`.
+      are finished exactly by :func:`poisson_finish_`.
     * At and above it (the bright ones), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised
       over their gathered uniforms.
     """
@@ -193,19 +203,25 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
         x = dark[i]
         row = np.uint64(lam[x] * _INV_STEP)
         u64 = np.float64(u[x])
-        at = row * stride
-        start = at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
+        row_at = row * stride
+        start = row_at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
         # two steps up the (non-decreasing) row from three independent loads
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
-        column = start - at + np.uint64(below_0) + np.uint64(below_1)
+        column = start - row_at + np.uint64(below_0) + np.uint64(below_1)
         value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
         pending[n_finish] = i  # overwrites only entries already read
         cell[i] = np.int32(column)
-        n_finish += np.int32((below_1 & below_2) | (cdf[at + stride + column] <= u64))
-    for j in range(n_finish):
-        i = pending[j]
-        x = dark[i]
-        value[x] = poisson_finish(lam[x], u[x], cell[i], cdf, columns) * k
+        n_finish += np.int32((below_1 & below_2) | (cdf[row_at + stride + column] <= u64))
+    if n_finish:
+        for j in range(n_finish):  # gathered: lam, u, the column reached, then the counts
+            i = pending[j]
+            x = dark[i]
+            gathered[j] = lam[x]
+            scratch[j] = u[x]
+            cell[j] = cell[i]  # j <= i: overwrites only entries already read
+        poisson_finish_(gathered[:n_finish], scratch[:n_finish], cell[:n_finish], cdf, columns, z, wide, at)
+        for j in range(n_finish):
+            value[dark[pending[j]]] = z[j] * k
     # Gaussian regime
     for i in range(n_bright):
         gathered[i] = u[bright[i]]
@@ -245,6 +261,8 @@ def noise_chain(
     scratch_2 = np.empty(width, np.float32)
     work = np.empty((4, width), np.float32)
     index = np.empty((4, width), np.int32)
+    wide = np.empty((4, width), np.float64)
+    at = np.empty(width, np.uint64)
     columns = cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
@@ -270,7 +288,7 @@ def noise_chain(
                     value[:] = data[b, c, y]
                 if shot:
                     uniforms_(shot_key, base, u)
-                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index)
+                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index, wide, at)
                 if read != READ_NONE:
                     uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
