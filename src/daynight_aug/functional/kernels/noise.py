@@ -295,18 +295,19 @@ def noise_chain(
                         normal_quantile_(u, scratch, z)
                     else:
                         tukey_quantile_(u, tukey_lambda[b], scratch, scratch_2, z)
-                    for x in range(width):
-                        value[x] += z[x] * scale
+                else:
+                    z[:] = 0.0
                 offset = bias_dn[b, c] + offsets[2 * y + c // 2 if packed else y]
-                for x in range(width):
-                    value[x] += offset
-                if quantize:
-                    for x in range(width):
-                        value[x] = np.rint(value[x])
+                for x in range(width):  # read noise, offset, rounding and the way back to linear, one pass
+                    v = value[x] + z[x] * scale
+                    v += offset
+                    if quantize:
+                        v = np.rint(v)
+                    value[x] = min(max(v * to_linear, np.float32(0.0)), np.float32(1.0)) if gamma_isp else v
+                row_out = out[b, c, y]
                 if gamma_isp:
+                    power_(value, g_n, _POW_FLOOR, scratch, row_out)
                     for x in range(width):
-                        value[x] = min(max(value[x] * to_linear, np.float32(0.0)), np.float32(1.0))
-                    power_(value, g_n, _POW_FLOOR, scratch, value)
-                    for x in range(width):
-                        value[x] = min(value[x], np.float32(1.0))
-                out[b, c, y] = value
+                        row_out[x] = min(row_out[x], np.float32(1.0))
+                else:
+                    row_out[:] = value
