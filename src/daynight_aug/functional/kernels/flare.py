@@ -1,7 +1,7 @@
 """Paper Eq. 4 and the light-source preparation of BrightnessPeak, fused per row (numba).
 
 The math of :mod:`daynight_aug.functional.flare`'s torch ops, in float32, with ``log`` and
-``exp`` from :mod:`.fastmath` (vectorised). Each kernel walks contiguous rows through small
+``exp`` from :mod:`.lanes` (fastmath's polynomials, vectorised, their bit work in 32-bit lanes). Each kernel walks contiguous rows through small
 row buffers, so every pass over a row stays in the L1 cache and LLVM vectorises it.
 
 Eq. 4 (:func:`composite_`) computes the powers only where light is added (on a row, between
@@ -17,7 +17,7 @@ import numpy as np
 
 from ...constants import LUMA, POW_FLOOR
 from . import jit
-from .fastmath import exp_, log_, power_
+from .lanes import exp1, log1, power_
 
 _FLOOR = np.float32(POW_FLOOR)
 _ENCODE_FLOOR = np.float32(1e-12)  # flare.encode_light_source's floor
@@ -64,37 +64,40 @@ def _compose_span_(row, lit, dst, d, g, inv_g, e, scale, floor_out, rolloff, wor
 
     The roll-off ``b + h (1 - exp(-x / h))``, ``h = max(1 - b, 1e-6)`` (``flare.soft_add``),
     takes ``1 - exp(-z)`` from its Taylor series where ``z < 0.01`` (no cancellation).
+
+    At most one transcendental per loop (:mod:`.lanes`), with the multiplies, floors and
+    selects next to it: a loop with two is bound by the latency of its chain of dependent
+    operations (the whole chain in one loop ran 2.3x slower, the roll-off's exp, series and
+    log in one 20 % slower); with one, the out-of-order core overlaps successive elements.
     """
     n = row.size
     work, power, headroom, linear = work[:n], power[:n], headroom[:n], linear[:n]
     for i in range(n):
-        work[i] = max(row[i] * d, _FLOOR)
-    log_(work, power)
-    for i in range(n):
-        work[i] = power[i] * g
-    exp_(work, power)  # (s_d I) ** g
+        work[i] = log1(max(row[i] * d, _FLOOR))
     if rolloff:
         for i in range(n):
-            base = power[i] * e
+            base = exp1(work[i] * g) * e  # (s_d I) ** g e
             h = max(_ONE - base, _HEADROOM_FLOOR)
             power[i], headroom[i] = base, h
-            work[i] = -(lit[i] * e) / h
-        exp_(work, linear)
+            linear[i] = -(lit[i] * e) / h
         for i in range(n):
-            z = -work[i]
+            work[i] = exp1(linear[i])
+        for i in range(n):
+            z = -linear[i]
             series = z * (_ONE - z * (_HALF - z * (_SIXTH - z * _TWENTY_FOURTH)))
-            rise = series if z < _EXPM1_TAYLOR_BELOW else _ONE - linear[i]
+            rise = series if z < _EXPM1_TAYLOR_BELOW else _ONE - work[i]
             work[i] = max(power[i] + headroom[i] * rise, _FLOOR)
     else:
         for i in range(n):
+            power[i] = exp1(work[i] * g)
+        for i in range(n):
             work[i] = max(power[i] * e + lit[i] * e, _FLOOR)
-    log_(work, linear)
     for i in range(n):
-        work[i] = linear[i] * inv_g
-    exp_(work, linear)
+        power[i] = log1(work[i])
     for i in range(n):
         darkened = min(max(max(row[i] * d, _FLOOR) * scale, floor_out), _ONE)
-        dst[i] = min(max(linear[i], _ZERO), _ONE) if lit[i] != _ZERO else darkened
+        encoded = min(max(exp1(power[i] * inv_g), _ZERO), _ONE)
+        dst[i] = encoded if lit[i] != _ZERO else darkened
 
 
 @jit
