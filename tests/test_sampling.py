@@ -43,6 +43,24 @@ def test_cos_and_sin_are_within_float64_rounding_of_libm():
     assert np.array_equal(np.abs(cos) + np.abs(sin), np.ones(17))
 
 
+
+@pytest.mark.parametrize("name", ["exp", "log", "cos_sin_turns", "cos_sin"])
+def test_small_inputs_computed_as_python_floats_give_numpy_s_bits(name):
+    """Inputs of at most SCALAR_MAX values take the Python-float path: the same bits as the
+    numpy path that larger inputs take (the same IEEE operations, in the same order)."""
+    rng = np.random.default_rng(0)
+    edges = {"exp": [-745.0, -708.5, 0.0, -0.0, 0.5 * math.log(2), 709.0], "log": [5e-324, 1e-310, 0.5, math.sqrt(0.5), 1.0, 1.7e308],
+             "cos_sin_turns": [-2.0, -0.375, -0.125, 0.0, 0.125, 0.25], "cos_sin": [-math.pi, 0.0, 1e-300, math.pi / 2, math.pi, 40.0]}[name]
+    draws = {"exp": rng.uniform(-745, 709, 4000), "log": np.exp(rng.uniform(-700, 700, 4000)),
+             "cos_sin_turns": rng.uniform(-1e6, 1e6, 4000), "cos_sin": rng.uniform(-100, 100, 4000)}[name]
+    x = np.concatenate([edges, draws, np.full(2, 710.0 if name == "exp" else 2.0)])  # 710: exp overflows to inf
+    fn, chunk = getattr(portable_math, name), portable_math.SCALAR_MAX
+    with np.errstate(over="ignore"):
+        whole = np.array(fn(x)).reshape(-1, x.size)  # numpy path (more than SCALAR_MAX values)
+        small = np.concatenate([np.array(fn(x[i:i + chunk])).reshape(-1, min(chunk, x.size - i)) for i in range(0, x.size, chunk)], axis=1)
+    assert np.array_equal(whole.view(np.int64), small.view(np.int64))
+    assert np.array(fn(x[0])).shape == np.array(fn(x[:1])).shape[:-1]  # a 0-dim input stays 0-dim
+
 def test_unit_uniforms_are_odd_multiples_of_2_pow_minus_53_inside_0_1():
     u = sampling.unit_uniform((4, N // 4), generator(0))
     assert u.shape == (4, N // 4) and u.dtype == np.float64

@@ -188,16 +188,11 @@ class ProfileTable:
         self.profiles = tuple(profiles)
         if not self.profiles:
             raise ValueError("cameras: expected at least one camera profile")
-        fits = {
-            key: torch.tensor([[getattr(getattr(p, key), s) for s in _FIT_KEYS] for p in self.profiles], dtype=torch.float64)
-            for key in ("gaussian_read", "tukey_read", "row")
-        }
-        self._fits = fits
+        # numpy float64 tables (the sampler's per-call reads are a few values: no torch ops)
+        self._fits = np.array([[[getattr(getattr(p, key), s) for s in _FIT_KEYS] for p in self.profiles] for key in _FITS])  # (3, P, 3)
         longest = max(len(p.tukey_lambdas) for p in self.profiles)
-        self._lambdas = torch.tensor(
-            [list(p.tukey_lambdas) + [0.0] * (longest - len(p.tukey_lambdas)) for p in self.profiles], dtype=torch.float64
-        )
-        self._lambda_counts = torch.tensor([len(p.tukey_lambdas) for p in self.profiles], dtype=torch.float64)
+        self._lambdas = np.array([list(p.tukey_lambdas) + [0.0] * (longest - len(p.tukey_lambdas)) for p in self.profiles])
+        self._lambda_counts = np.array([len(p.tukey_lambdas) for p in self.profiles], dtype=np.float64)
 
     def __len__(self) -> int:
         return len(self.profiles)
@@ -244,14 +239,13 @@ class ProfileTable:
         Draw order (fixed, so results are reproducible): three standard normals per sample for the
         Gaussian, Tukey and row fits, then one uniform per sample for the Tukey lambda.
         """
+        camera = camera_index.numpy()
         log_gain = portable_math.log(gain.double().numpy())  # float64 math with the same bits on every CPU
         z = normal((3, gain.shape[0]), generator, dtype=torch.float64).numpy()
-        fits = np.stack([self._fits[key][camera_index].numpy() for key in ("gaussian_read", "tukey_read", "row")])
-        slope, bias, sigma = fits.transpose(2, 0, 1)  # (3, B) each
-        scales = torch.from_numpy(portable_math.exp(slope * log_gain + bias + sigma * z)).float()
-        pick = torch.from_numpy(unit_uniform(gain.shape[0], generator))
-        slot = torch.floor(pick * self._lambda_counts[camera_index]).long()
-        lambdas = self._lambdas[camera_index, slot].float()
+        slope, bias, sigma = self._fits[:, camera].transpose(2, 0, 1)  # (3, B) each
+        scales = torch.from_numpy(portable_math.exp(slope * log_gain + bias + sigma * z).astype(np.float32))
+        slot = np.floor(unit_uniform(gain.shape[0], generator) * self._lambda_counts[camera]).astype(np.int64)
+        lambdas = torch.from_numpy(self._lambdas[camera, slot].astype(np.float32))
         return NoiseDraw(gaussian_scale=scales[0], tukey_scale=scales[1], tukey_lambda=lambdas, row_scale=scales[2])
 
 

@@ -131,10 +131,22 @@ def light_positions(pixel_xy: torch.Tensor, z: torch.Tensor, intrinsics: torch.T
     if z.shape != (b, count):
         raise ValueError(f"z: expected shape {(b, count)} like pixel_xy {tuple(pixel_xy.shape)}, got {tuple(z.shape)}")
     require(torch.isfinite(z).all() & (z > 0).all(), "z: expected finite light depths > 0 (metres)")
-    dtype = torch.float64 if torch.float64 in (xy.dtype, z.dtype) else torch.float32
-    xy, zz = xy.to(dtype), z.to(device=xy.device, dtype=dtype)
-    k = check_intrinsics(intrinsics, b, dtype, xy.device, f"pixel_xy {tuple(pixel_xy.shape)}")
-    x, y = ray_xy(xy[..., 0], xy[..., 1], k, (-1, 1))
+    k = check_intrinsics(intrinsics, b, position_dtype(xy, z), xy.device, f"pixel_xy {tuple(pixel_xy.shape)}")
+    return ray_points(xy, z.to(xy.device), k)
+
+
+def position_dtype(pixel_xy: torch.Tensor, z: torch.Tensor) -> torch.dtype:
+    """The dtype :func:`light_positions` computes in: float64 if either input is, else float32."""
+    return torch.float64 if torch.float64 in (pixel_xy.dtype, z.dtype) else torch.float32
+
+
+def ray_points(pixel_xy: torch.Tensor, z: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """:func:`light_positions` of inputs the caller has checked (``k`` from
+    :func:`check_intrinsics`, ``(B, 3, 3)`` on their device): ``(B, N, 3)`` metres, computed in
+    :func:`position_dtype`, no checks (inner layers that hold a checked scene)."""
+    dtype = position_dtype(pixel_xy, z)
+    xy, zz = pixel_xy.to(dtype), z.to(dtype)
+    x, y = ray_xy(xy[..., 0], xy[..., 1], k.to(dtype), (-1, 1))
     return torch.stack([x * zz, y * zz, zz], dim=-1)
 
 

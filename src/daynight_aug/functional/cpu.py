@@ -87,6 +87,12 @@ def run(kernel, *args) -> bool:
         return False
 
 
+def float32_array(tensor: torch.Tensor) -> np.ndarray:
+    """A CPU tensor as a C-contiguous float32 array: its own storage where it is one already,
+    else a copy rounded as ``Tensor.float`` rounds (one torch op where torch's way took two)."""
+    return np.ascontiguousarray(tensor.float().numpy())
+
+
 def channels_last(tensor: torch.Tensor) -> np.ndarray:
     """The C-contiguous (B, H, W, C) numpy array of a CPU (B, C, H, W) tensor: a view where the
     tensor is in ``torch.channels_last`` format, else a copy."""
@@ -117,16 +123,15 @@ def noise_chain(
     """
     batch, channels = data.shape[:2]
 
-    def per_sample(value):
-        return (torch.zeros(batch) if value is None else value).float().contiguous().numpy()
+    def per_sample(value, shape=(batch,)):
+        return np.zeros(shape, np.float32) if value is None else float32_array(value)
 
-    bias = torch.zeros(batch, channels) if bias_dn is None else bias_dn
     code, cdf_table = poisson_tables(float(exact_below))
     out = torch.empty_like(data)
     done = run(
         noise_kernels.noise_chain, data.contiguous().numpy(), out.numpy(), gamma_isp, per_sample(ratio), per_sample(gain),
-        per_sample(read_scale), per_sample(tukey_lambda), per_sample(row_scale), bias.float().contiguous().numpy(),
-        seeds.to(torch.int64).contiguous().numpy().view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
+        per_sample(read_scale), per_sample(tukey_lambda), per_sample(row_scale), per_sample(bias_dn, (batch, channels)),
+        np.ascontiguousarray(seeds.to(torch.int64).numpy()).view(np.uint64), gain is not None, int(read), row_scale is not None, bool(quantize),
         np.float32(white_level), np.float32(g_n), np.float32(1.0 / g_n), np.float32(exact_below),
         code, cdf_table,
     )
@@ -236,10 +241,13 @@ def encode(light, gamma) -> torch.Tensor | None:
 # -- geometry (functional.geometry) ------------------------------------------------------------
 
 
-def pinhole_entries(intrinsics: torch.Tensor) -> np.ndarray:
-    """``(B, 5)`` float32 ``(fx, skew, cx, fy, cy)`` of upper-triangular ``(B, 3, 3)`` matrices."""
-    k = intrinsics.float()
-    return torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).contiguous().numpy()
+_PINHOLE_ROWS, _PINHOLE_COLS = [0, 0, 0, 1, 1], [0, 1, 2, 1, 2]
+
+
+def pinhole_entries(intrinsics: torch.Tensor, dtype=torch.float32) -> np.ndarray:
+    """``(B, 5)`` ``(fx, skew, cx, fy, cy)`` of upper-triangular CPU ``(B, 3, 3)`` matrices, a
+    C-contiguous array of ``dtype`` (read by numpy indexing: two torch ops, not seven)."""
+    return intrinsics.detach().to(dtype).numpy()[:, _PINHOLE_ROWS, _PINHOLE_COLS]
 
 
 def stencil_normals(depth: torch.Tensor, k: torch.Tensor, step: int):
@@ -259,7 +267,7 @@ def fit_ground(depth, k, step: int, allowed, normals, has_normal, cos_max: float
     (B, 1, R, C). Returns ``(n (B, 3), estimate (B,), inlier count (B,), candidate count (B,))``
     (float64, int64), or None if the kernel failed."""
     b, _, rows, cols = normals.shape
-    entries = torch.stack([k[:, 0, 0], k[:, 0, 1], k[:, 0, 2], k[:, 1, 1], k[:, 1, 2]], 1).double().contiguous().numpy()
+    entries = pinhole_entries(k, torch.float64)
     allowed, has_normal = allowed.expand(b, 1, rows, cols), has_normal.expand(b, 1, rows, cols)
     out_n, out_estimate = torch.empty(b, 3, dtype=torch.float64), torch.empty(b, dtype=torch.float64)
     out_count, out_candidates = torch.empty(b, dtype=torch.int64), torch.empty(b, dtype=torch.int64)
@@ -295,14 +303,10 @@ def reflections(
     ``add_to`` is then unchanged."""
     height, width = image.shape[-2:]
     out = torch.zeros_like(image, memory_format=torch.channels_last) if add_to is None else add_to
-
-    def array(t):
-        return t.float().contiguous().numpy()
-
     done = run(
-        shading_kernels.reflections_kernel, array(image), array(metric_depth[:, 0]), nearest_index(height, size[0]),
-        nearest_index(width, size[1]), pinhole_entries(intrinsics), array(gamma), array(light_position), array(light_rgb),
-        array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance),
+        shading_kernels.reflections_kernel, float32_array(image), float32_array(metric_depth[:, 0]), nearest_index(height, size[0]),
+        nearest_index(width, size[1]), pinhole_entries(intrinsics), float32_array(gamma), float32_array(light_position),
+        float32_array(light_rgb), float32_array(light_intensity), np.float32(shininess), np.float32(specular_f0), np.float32(min_distance),
         out.permute(0, 2, 3, 1).numpy(),
     )
     return out if done else None

@@ -14,7 +14,7 @@ import torch
 from .. import portable_math
 from .._checks import check_tensor
 from . import cpu
-from .camera import DEFAULT_CAMERA_HEIGHT, check_depth, check_intrinsics, positive_batch_param, ray_xy, valid_depth
+from .camera import DEFAULT_CAMERA_HEIGHT, check_depth, check_intrinsics, compute_dtype, positive_batch_param, ray_xy, valid_depth
 from .geometry import depth_to_normals_and_mask, facing_normals, mean_step, normalise
 
 __all__ = ["GROUND_FIT_PIXELS", "ground_plane", "ground_scale", "scale_from_ground"]
@@ -185,11 +185,15 @@ def ground_plane(
     *,
     inlier_tolerance: float = 0.1,
     max_pixels: int | None = GROUND_FIT_PIXELS,
+    check_input: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The ground plane seen in a depth map: its normal, the camera's height above it, and
     whether it was found (the estimator of :func:`ground_scale`, which documents it).
 
-    Parameters are those of :func:`ground_scale`, without the camera height.
+    Parameters are those of :func:`ground_scale`, without the camera height; with
+    ``check_input=False`` the caller has checked ``depth`` and ``intrinsics`` (a
+    :class:`~daynight_aug.scene.Scene`'s, ``(B, 3, 3)`` on the depth's device): their values are
+    not checked again.
 
     Returns
     -------
@@ -203,10 +207,13 @@ def ground_plane(
         ``(B,)`` bool, False where there are too few ground pixels, the plane is not within
         ``max_angle_deg`` of level, or the height is not finite and positive.
     """
-    depth_c = check_depth(depth)
+    depth_c = check_depth(depth) if check_input else depth.to(compute_dtype(depth.dtype))
     b, _, hh, ww = depth_c.shape
     out_dtype, device = depth_c.dtype, depth_c.device
-    k = check_intrinsics(intrinsics, b, torch.float64, device, f"depth {tuple(depth_c.shape)}")
+    if check_input:
+        k = check_intrinsics(intrinsics, b, torch.float64, device, f"depth {tuple(depth_c.shape)}")
+    else:
+        k = intrinsics.to(device=device, dtype=torch.float64)
     if isinstance(max_angle_deg, bool) or not isinstance(max_angle_deg, (int, float)) or not 0 < max_angle_deg < 90:
         raise ValueError(f"max_angle_deg: expected a number in (0, 90) degrees, got {max_angle_deg!r}")
     if isinstance(min_pixels, bool) or not isinstance(min_pixels, int) or min_pixels < 3:

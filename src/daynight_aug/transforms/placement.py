@@ -16,6 +16,7 @@ import math
 import torch
 
 from ..functional import geometry, ground
+from ..functional.camera import ray_points
 from ..scene import Scene
 
 
@@ -54,7 +55,7 @@ def resolve_lights(params, scene: Scene, rule: LightPlacement):
         scale = torch.ones(b, dtype=depth.dtype, device=depth.device)
         fallback = torch.zeros(b, dtype=torch.bool, device=depth.device)
     else:  # ground.ground_scale, keeping the plane for the height placement (one fit)
-        normal, estimate, found = ground.ground_plane(depth, intrinsics)
+        normal, estimate, found = ground.ground_plane(depth, intrinsics, check_input=False)
         scale64, _ = ground.scale_from_ground(estimate, found, height)
         scale, fallback = scale64.to(depth.dtype), ~found
         plane = (normal, estimate * scale64, found)
@@ -83,7 +84,7 @@ def resolve_lights(params, scene: Scene, rule: LightPlacement):
         z = torch.where(torch.isfinite(at_height), at_height, z_min + u * (z_max - z_min))
         z = torch.maximum(z, z_min)
     z = torch.where(params.light_mask, torch.minimum(z, z_max), z_max)  # padded slots: any valid depth
-    position = geometry.light_positions(pixel_xy, z, intrinsics)
+    position = ray_points(pixel_xy, z, intrinsics)
     return dataclasses.replace(given, metric_scale=scale, scale_fallback=fallback, light_position=position)
 
 
@@ -95,7 +96,7 @@ def ground_of(metric_depth, intrinsics, flat_height=None):
         normal = torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64, device=metric_depth.device).expand(b, 3)
         height = torch.as_tensor(flat_height, dtype=torch.float64, device=metric_depth.device).reshape(-1).expand(b)
         return normal, height, torch.ones(b, dtype=torch.bool, device=metric_depth.device)
-    return ground.ground_plane(metric_depth, intrinsics)
+    return ground.ground_plane(metric_depth, intrinsics, check_input=False)
 
 
 def height_depth(pixel_xy, u, intrinsics, normal, camera_height, found, rule: LightPlacement) -> torch.Tensor:
@@ -106,7 +107,7 @@ def height_depth(pixel_xy, u, intrinsics, normal, camera_height, found, rule: Li
     On the ray ``P = z d`` (``d = K^-1 [p, 1]``), the height above the plane is
     ``H_c + z (n . d)``, so height ``h`` is at ``z = (h - H_c) / (n . d)``.
     """
-    ray = geometry.light_positions(pixel_xy, torch.ones_like(u), intrinsics).to(torch.float64)
+    ray = ray_points(pixel_xy, torch.ones_like(u), intrinsics).to(torch.float64)
     rise = (ray * normal[:, None, :]).sum(-1)  # n . d: > 0 above the horizon
     lamp = rule.street_lamp_height[0] + (rule.street_lamp_height[1] - rule.street_lamp_height[0]) * u.double()
     head = rule.headlight_height[0] + (rule.headlight_height[1] - rule.headlight_height[0]) * u.double()
