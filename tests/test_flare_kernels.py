@@ -264,68 +264,6 @@ def test_a_brightness_peak_call_on_cpu_issues_few_torch_ops():
     assert len(ops) <= 75, sorted(ops)
 
 
-def _every_float32_scale():
-    """Positive float32 values over every exponent (normal and denormal), 0, 1, the largest
-    finite value, the mantissas next to sqrt(2) where the log's reduction switches, and dense
-    uniform samples of [0, 1] and [1, 2]."""
-    import numpy as np
-
-    rng = np.random.default_rng(21)
-    sqrt2 = np.float32(math.sqrt(2.0))
-    edges = np.array([0.0, 1.0, np.finfo(np.float32).max, np.finfo(np.float32).tiny, 1e-45, 1e-40], np.float32)
-    around_sqrt2 = np.nextafter(np.full(64, sqrt2), np.float32(2.0)) * np.float32(2.0) ** rng.integers(-30, 30, 64).astype(np.float32)
-    return np.concatenate([
-        np.logspace(-45, 38.5, 200_001).astype(np.float32), edges, around_sqrt2.astype(np.float32), sqrt2 * edges[[1, 3]],
-        rng.random(100_000).astype(np.float32), (rng.random(100_000) + 1.0).astype(np.float32),
-    ])
-
-
-def test_lanes_log_exp_and_power_are_fastmaths_bit_for_bit():
-    """kernels.lanes (the bit work in 32-bit lanes) gives fastmath's values exactly, on every
-    float32 exponent, denormals, 0 and the largest float included, so swapping it in changes no
-    image (the output digests stay)."""
-    import numpy as np
-
-    from daynight_aug.functional.kernels import fastmath, lanes
-
-    for name in ("_LOG1P", "_EXP", "_LN2", "_LN2_HI", "_LN2_LO", "_INV_LN2", "_EXP_LOW", "_EXP_HIGH", "_SQRT2_MANTISSA"):
-        assert np.array_equal(np.asarray(getattr(lanes, name)), np.asarray(getattr(fastmath, name))), name
-    x = _every_float32_scale()
-    a, b = np.empty_like(x), np.empty_like(x)
-    fastmath.log_(x, a)
-    lanes.log_(x, b)
-    assert np.array_equal(a.view(np.int32), b.view(np.int32))
-    y = np.concatenate([np.linspace(-120, 120, 400_001), [0.0, -0.0, 1e-40, -87.0, 88.0]]).astype(np.float32)
-    a, b = np.empty_like(y), np.empty_like(y)
-    fastmath.exp_(y, a)
-    lanes.exp_(y, b)
-    assert np.array_equal(a.view(np.int32), b.view(np.int32))
-    for exponent in (1.8, 2.2, 1 / 1.8, 1 / 2.2, 16.0):
-        for floor in (1e-8, 1e-12, 1e-30):
-            e, f = np.float32(exponent), np.float32(floor)
-            a, b = np.empty_like(x), np.empty_like(x)
-            fastmath.power_(x, e, f, np.empty_like(x), a)
-            lanes.power_(x, e, f, np.empty_like(x), b)
-            assert np.array_equal(a.view(np.int32), b.view(np.int32))
-
-
-def test_lanes_match_float64_within_fastmaths_bounds():
-    import numpy as np
-
-    from daynight_aug.functional.kernels import lanes
-
-    x = _every_float32_scale()
-    x = x[(x >= np.finfo(np.float32).tiny) & np.isfinite(x)]  # the log's domain: positive normals
-    log = np.empty_like(x)
-    lanes.log_(x, log)
-    reference = np.log(x.astype(np.float64))
-    assert (np.abs(log - reference) / np.maximum(np.abs(reference), 1.0)).max() < 4e-7
-    y = np.linspace(-87, 88, 200_001).astype(np.float32)
-    exp = np.empty_like(y)
-    lanes.exp_(y, exp)
-    assert np.abs(exp / np.exp(y.astype(np.float64)) - 1).max() < 2e-7
-
-
 @pytest.mark.parametrize("rolloff", [False, True])
 def test_composite_kernel_is_within_2e_6_of_float64_eq4(rolloff):
     """Issue 21's bound: Eq. 4 by the kernel differs from the float64 function of the same

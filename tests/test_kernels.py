@@ -277,10 +277,76 @@ def test_cuda_gives_the_cpu_noise_of_a_record():
         assert_close(t.apply(x.cuda(), p).cpu(), t.apply(x, p))
 
 
+def _every_float32_scale():
+    """Positive float32 values over every exponent (normal and denormal), 0, 1, the largest
+    finite value, the mantissas next to sqrt(2) where the log's reduction switches, and dense
+    uniform samples of [0, 1] and [1, 2]."""
+    rng = np.random.default_rng(21)
+    sqrt2 = np.float32(math.sqrt(2.0))
+    edges = np.array([0.0, 1.0, np.finfo(np.float32).max, np.finfo(np.float32).tiny, 1e-45, 1e-40], np.float32)
+    around_sqrt2 = np.nextafter(np.full(64, sqrt2), np.float32(2.0)) * np.float32(2.0) ** rng.integers(-30, 30, 64).astype(np.float32)
+    return np.concatenate([
+        np.logspace(-45, 38.5, 200_001).astype(np.float32), edges, around_sqrt2.astype(np.float32), sqrt2 * edges[[1, 3]],
+        rng.random(100_000).astype(np.float32), (rng.random(100_000) + 1.0).astype(np.float32),
+    ])
+
+
+def _numpy_log(x):
+    """fastmath.log1's operations transcribed in numpy float32 (each ufunc one IEEE rounding, no
+    contraction): the bits every CPU must give."""
+    from daynight_aug.functional.kernels import fastmath
+
+    bits = x.view(np.int32)
+    upper = ((bits & 0x7FFFFF) > fastmath._SQRT2_MANTISSA).astype(np.int32)
+    exponent = ((bits >> 23) - 127 + upper).astype(np.float32)
+    t = (((bits & 0x7FFFFF) | 0x3F800000) - (upper << 23)).astype(np.int32).view(np.float32) - np.float32(1.0)
+    p = np.full_like(x, fastmath._LOG1P[0])
+    for c in fastmath._LOG1P[1:]:
+        p = p * t + c
+    return p + exponent * fastmath._LN2
+
+
+def _numpy_exp(x):
+    """fastmath.exp1's operations transcribed in numpy float32 (see :func:`_numpy_log`)."""
+    from daynight_aug.functional.kernels import fastmath
+
+    v = np.minimum(np.maximum(x, fastmath._EXP_LOW), fastmath._EXP_HIGH)
+    n = np.rint(v * fastmath._INV_LN2)
+    r = (v - n * fastmath._LN2_HI) - n * fastmath._LN2_LO
+    p = np.full_like(x, fastmath._EXP[0])
+    for c in fastmath._EXP[1:]:
+        p = p * r + c
+    return (p.view(np.int32) + (n.astype(np.int32) << 23)).view(np.float32)
+
+
+def test_vectorised_log_exp_and_power_are_their_numpy_transcription_bit_for_bit():
+    """The kernels' log/exp (bit work in LLVM i32 intrinsics, vectorised) are exactly the written
+    float32 algorithm, on every float32 exponent, denormals, 0 and the tails: what makes their
+    bits the same on any CPU, and what the output digests were recorded with."""
+    from daynight_aug.functional.kernels import fastmath
+
+    with np.errstate(all="ignore"):  # log of 0 and denormals: outside the domain, bits still fixed
+        x = _every_float32_scale()
+        log = np.empty_like(x)
+        fastmath.log_(x, log)
+        assert np.array_equal(log.view(np.int32), _numpy_log(x).view(np.int32))
+        y = np.concatenate([np.linspace(-120, 120, 400_001), [0.0, -0.0, 1e-40, -87.0, 88.0]]).astype(np.float32)
+        exp = np.empty_like(y)
+        fastmath.exp_(y, exp)
+        assert np.array_equal(exp.view(np.int32), _numpy_exp(y).view(np.int32))
+        for exponent in (1.8, 2.2, 1 / 1.8, 1 / 2.2, 16.0):
+            for floor in (1e-8, 1e-12, 1e-30):
+                e, f = np.float32(exponent), np.float32(floor)
+                power = np.empty_like(x)
+                fastmath.power_(x, e, f, np.empty_like(x), power)
+                assert np.array_equal(power.view(np.int32), _numpy_exp(_numpy_log(np.maximum(x, f)) * e).view(np.int32))
+
+
 def test_vectorised_log_and_exp_match_float64():
     from daynight_aug.functional.kernels import fastmath
 
-    x = np.concatenate([np.logspace(-37, 38, 100_001), np.random.default_rng(0).random(100_000) + 1e-7]).astype(np.float32)
+    x = _every_float32_scale()
+    x = x[(x >= np.finfo(np.float32).tiny) & np.isfinite(x)]  # the log's domain: positive normals
     log = np.empty_like(x)
     fastmath.log_(x, log)
     reference = np.log(x.astype(np.float64))

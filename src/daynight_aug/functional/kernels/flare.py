@@ -1,7 +1,7 @@
 """Paper Eq. 4 and the light-source preparation of BrightnessPeak, fused per row (numba).
 
 The math of :mod:`daynight_aug.functional.flare`'s torch ops, in float32, with ``log`` and
-``exp`` from :mod:`.lanes` (fastmath's polynomials, vectorised, their bit work in 32-bit lanes). Each kernel walks contiguous rows through small
+``exp`` from :mod:`.fastmath` (vectorised polynomials). Each kernel walks contiguous rows through small
 row buffers, so every pass over a row stays in the L1 cache and LLVM vectorises it.
 
 Eq. 4 (:func:`composite_`) computes the powers only where light is added (on a row, between
@@ -17,7 +17,7 @@ import numpy as np
 
 from ...constants import LUMA, POW_FLOOR
 from . import jit
-from .lanes import exp1, log1, power_
+from .fastmath import exp1, log1, power_
 
 _FLOOR = np.float32(POW_FLOOR)
 _ENCODE_FLOOR = np.float32(1e-12)  # flare.encode_light_source's floor
@@ -65,7 +65,7 @@ def _compose_span_(row, lit, dst, d, g, inv_g, e, scale, floor_out, rolloff, wor
     The roll-off ``b + h (1 - exp(-x / h))``, ``h = max(1 - b, 1e-6)`` (``flare.soft_add``),
     takes ``1 - exp(-z)`` from its Taylor series where ``z < 0.01`` (no cancellation).
 
-    At most one transcendental per loop (:mod:`.lanes`), with the multiplies, floors and
+    At most one transcendental per loop (:mod:`.fastmath`), with the multiplies, floors and
     selects next to it: a loop with two is bound by the latency of its chain of dependent
     operations (the whole chain in one loop ran 2.3x slower, the roll-off's exp, series and
     log in one 20 % slower); with one, the out-of-order core overlaps successive elements.

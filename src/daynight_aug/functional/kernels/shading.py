@@ -15,7 +15,7 @@
    full-resolution linear albedo (``clamp(max(image, POW_FLOOR) ** g_f, 0, 1)`` per pixel), plus the
    specular part, zeroed where the full-resolution depth is invalid.
 
-Powers go through the vectorised ``log``/``exp`` of :mod:`.lanes` (fastmath's, bit for bit) row by row; the Fresnel
+Powers go through the vectorised ``log``/``exp`` of :mod:`.fastmath` row by row; the Fresnel
 power ``(1 - V.H)^5`` is multiplied out. All float32. Only numpy, numba and
 :mod:`daynight_aug.constants`: :func:`daynight_aug.functional.cpu.reflections` hands it tensors.
 """
@@ -28,7 +28,7 @@ import numpy as np
 
 from ...constants import POW_FLOOR
 from . import jit
-from .lanes import power_
+from .fastmath import power_
 
 _TINY = np.float32(1e-12)  # shading._normalise's smallest norm
 _ALBEDO_FLOOR = np.float32(POW_FLOOR)  # the torch path's safe_pow of the image
