@@ -22,7 +22,7 @@ from ...constants import (
     SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
 )
 from . import jit
-from .fastmath import exp_, log_, power_
+from .fastmath import exp1, log1, power_
 from .rng import stream_key, uniform
 
 _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
@@ -34,11 +34,11 @@ _POW_FLOOR = np.float32(ISP_POW_FLOOR)
 
 
 @jit
-def normal_quantile_(u, w, out):
-    """``out = sqrt(2) erfinv(2u - 1)`` (``noise._normal_quantile``) over float32 arrays; ``w`` scratch."""
+def normal_quantile_(u, out):
+    """``out = sqrt(2) erfinv(2u - 1)`` (``noise._normal_quantile``) over float32 arrays (``out``
+    not ``u``)."""
     for i in range(u.size):
-        w[i] = u[i] * (np.float32(1.0) - u[i])
-    log_(w, out)
+        out[i] = log1(u[i] * (np.float32(1.0) - u[i]))
     for i in range(u.size):
         v = -out[i] - _LOG4
         t = v - np.float32(2.5)
@@ -69,21 +69,20 @@ def tukey_quantile_(u, lam, a, b, out):
     """``out = (u**lam - (1 - u)**lam) / lam`` (``noise._tukey_lambda_quantile``; the logistic
     for ``|lam| < 1e-6``) over float32 arrays; ``a``, ``b`` scratch. ``1 - u`` is exact on the
     grid of u, so ``log(1 - u)`` is as accurate as ``log1p(-u)``."""
-    for i in range(u.size):
-        b[i] = np.float32(1.0) - u[i]
-    log_(u, a)
-    log_(b, out)
     if abs(lam) < np.float32(1e-6):
         for i in range(u.size):
-            out[i] = a[i] - out[i]
+            out[i] = log1(u[i]) - log1(np.float32(1.0) - u[i])
         return
+    for i in range(u.size):  # one transcendental per loop: they overlap across elements
+        a[i] = log1(u[i]) * lam
     for i in range(u.size):
-        b[i] = a[i] * lam
-        a[i] = out[i] * lam
-    exp_(b, out)
-    exp_(a, b)
+        b[i] = log1(np.float32(1.0) - u[i]) * lam
     for i in range(u.size):
-        out[i] = (out[i] - b[i]) / lam
+        out[i] = exp1(a[i])
+    for i in range(u.size):
+        a[i] = exp1(b[i])
+    for i in range(u.size):
+        out[i] = (out[i] - a[i]) / lam
 
 
 # u bins of the kernel's code table (:func:`poisson_tables`): 256 int16 per lambda row (1 MiB at
@@ -225,7 +224,7 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
     # Gaussian regime
     for i in range(n_bright):
         gathered[i] = u[bright[i]]
-    normal_quantile_(gathered[:n_bright], scratch[:n_bright], z[:n_bright])
+    normal_quantile_(gathered[:n_bright], z[:n_bright])
     for i in range(n_bright):
         x = bright[i]
         value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
@@ -267,7 +266,6 @@ def noise_chain(
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
     offsets = np.empty(2 * height if packed else height, np.float32)  # one per sensor row
-    row_scratch = np.empty(offsets.size, np.float32)
     for b in range(batch):
         to_raw = white_level / ratio[b]
         to_linear = ratio[b] / white_level
@@ -276,7 +274,7 @@ def noise_chain(
         offsets[:] = 0.0
         if row:
             uniforms_(stream_key(seeds[b], STREAM_ROW), 0, offsets)
-            normal_quantile_(offsets.copy(), row_scratch, offsets)
+            normal_quantile_(offsets.copy(), offsets)
             offsets *= row_scale[b]
         for c in range(channels):
             for y in range(height):
@@ -292,7 +290,7 @@ def noise_chain(
                 if read != READ_NONE:
                     uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
-                        normal_quantile_(u, scratch, z)
+                        normal_quantile_(u, z)
                     else:
                         tukey_quantile_(u, tukey_lambda[b], scratch, scratch_2, z)
                 else:
