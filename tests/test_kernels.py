@@ -150,7 +150,7 @@ def test_cpu_kernel_equals_the_torch_path_on_bayer_raw_and_with_a_bias(monkeypat
     raw = torch.rand(2, 4, 9, 11, generator=gen(3)) * 80
     terms = t._noise_terms(p, raw) | {"bias_dn": torch.tensor([[1.5, -2.0, 0.25, 3.0], [0.0, 1.0, 2.0, 3.0]])}
     fused = cpu.noise_chain(raw, p.noise_seed, p.ratio, False, t.white_level, 1 / 2.2, **terms)
-    reference = fn.counter_noise(raw, p.noise_seed, **terms)
+    reference = fn.counter_noise(raw, p.noise_seed, **terms, fused=False)  # the torch ops, not the kernel again
     assert (fused - reference).abs().max() <= 1e-4
     unbiased = fn.counter_noise(raw, p.noise_seed, **(terms | {"bias_dn": None, "quantize": False}))
     biased = fn.counter_noise(raw, p.noise_seed, **(terms | {"quantize": False}))
@@ -162,7 +162,7 @@ def test_row_noise_is_shared_by_the_channels_of_a_sensor_row_in_both_paths(chann
     raw = torch.zeros(2, channels, 16, 5)
     terms = dict(read=fn.READ_NONE, row_scale=torch.tensor([1.0, 3.0]), bias_dn=None, quantize=False)
     seeds = torch.tensor([5, 6])
-    reference = fn.counter_noise(raw, seeds, gain=None, **terms)
+    reference = fn.counter_noise(raw, seeds, gain=None, **terms, fused=False)
     fused = cpu.noise_chain(
         raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=None, read_scale=None, tukey_lambda=None,
         exact_below=fn.EXACT_POISSON_BELOW, **terms,
@@ -176,18 +176,20 @@ def test_row_noise_is_shared_by_the_channels_of_a_sensor_row_in_both_paths(chann
 
 
 def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
-    # means spread over the exact regime (code table; ambiguous cells searched, then finished in float64)
-    # and across the threshold into the Gaussian one; the counts must agree exactly
+    # means spread over the exact regime (code table; ambiguous cells decided by the bounded
+    # three-term series, the rest finished in float64) and across the threshold into the Gaussian
+    # one; the counts must agree exactly
     gain = torch.tensor([0.5, 2.0])
     lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * 80
     lam[:, :, :8] = torch.arange(8.0)[:, None] / 32  # exactly on table rows, 0 included
+    lam[:, :, 8:96] = torch.rand(2, 1, 88, 256, generator=gen(6)) * 4  # small means: wide ambiguous cells
     raw = lam * gain[:, None, None, None]
     seeds = torch.tensor([11, -12])
     fused = cpu.noise_chain(
         raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=gain, read=fn.READ_NONE, read_scale=None,
         tukey_lambda=None, row_scale=None, bias_dn=None, quantize=False, exact_below=fn.EXACT_POISSON_BELOW,
     )
-    reference = fn.counter_noise(raw, seeds, gain=gain)
+    reference = fn.counter_noise(raw, seeds, gain=gain, fused=False)  # the torch path's own tables and finish
     exact = lam < fn.EXACT_POISSON_BELOW
     assert exact.float().mean() > 0.7
     assert torch.equal(fused[exact], reference[exact])

@@ -94,6 +94,9 @@ _CODE_U_BINS = np.float32(CODE_U_BINS)
 
 
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
+# margin for float64 rounding in the three-term CDF series (its terms are below 1, each rounding
+# ~1e-16): a count is decided by the series only where u is farther than this from its bounds
+_ROUNDING = 1e-13
 _INV_INTEGER = tuple(1.0 / max(i, 1) for i in range(SHIFT_TERMS))
 
 
@@ -195,22 +198,32 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
         value[dark[i]] = np.float32(c) * k
         pending[n_pending] = i
         n_pending += np.int32(c < 0)
-    stride = np.uint64(columns)
     n_finish = 0
-    for j in range(n_pending):  # the ambiguous cells, by the same branch-free search
+    for j in range(n_pending):  # the ambiguous cells: a step up the row, then a bounded series
         i = pending[j]
         x = dark[i]
-        row = np.uint64(lam[x] * _INV_STEP)
+        scaled = np.float64(lam[x] * _INV_STEP)
+        row = np.uint64(scaled)
+        h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
         u64 = np.float64(u[x])
-        row_at = row * stride
+        row_at = row * np.uint64(columns)
         start = row_at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
-        # two steps up the (non-decreasing) row from three independent loads
+        # k_j = min{k : F(k; lam_j) > u} within two steps up the (non-decreasing) row
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
-        column = start - row_at + np.uint64(below_0) + np.uint64(below_1)
+        here = start + np.uint64(below_0) + np.uint64(below_1)
+        # F(k; lam) = exp(-h) (F(k) + h F(k-1) + h^2/2 F(k-2)) + R with 0 <= R <= h^3/6 (F here lam_j)
+        weight = exp_minus(h)
+        half_h2 = np.float64(0.5) * h * h
+        f_k = weight * (cdf[here] + h * cdf[here - np.uint64(1)] + half_h2 * cdf[here - np.uint64(2)])
+        f_next = weight * (cdf[here + np.uint64(1)] + h * cdf[here] + half_h2 * cdf[here - np.uint64(1)])
+        tail = half_h2 * h * (np.float64(1.0) / 3.0) + _ROUNDING
+        is_k = f_k - _ROUNDING > u64  # F(k_j; lam) > u: X = k_j (X >= k_j as F(k_j - 1; lam) <= u)
+        is_next = (f_k + tail <= u64) & (f_next - _ROUNDING > u64)  # X = k_j + 1
+        column = here - row_at + np.uint64(is_next)
         value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
         pending[n_finish] = i  # overwrites only entries already read
-        cell[i] = np.int32(column)
-        n_finish += np.int32((below_1 & below_2) | (cdf[row_at + stride + column] <= u64))
+        cell[i] = np.int32(here - row_at)
+        n_finish += np.int32((below_1 & below_2) | ~(is_k | is_next))
     if n_finish:
         for j in range(n_finish):  # gathered: lam, u, the column reached, then the counts
             i = pending[j]
