@@ -176,10 +176,13 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
       code table's cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
       (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
-      bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
-      are finished exactly by :func:`poisson_finish_`.
+      bracket, then ``F(k_j; lam)`` and ``F(k_j + 1; lam)`` from three terms of
+      ``F(k; lam_j + h) = sum_i P(i; h) F(k - i; lam_j)`` with the rest bounded by ``h**3 / 6``
+      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (0.2 % of
+      a night frame's elements) are finished exactly by :func:`poisson_finish_`.
     * At and above it (the bright ones), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised
-      over their gathered uniforms.
+      over their gathered uniforms, or over the whole row and blended in where 2/5 of it or more
+      is bright.
     """
     lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
     dark, bright, cell, pending = index[0], index[1], index[2], index[3]
@@ -234,13 +237,20 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
         poisson_finish_(gathered[:n_finish], scratch[:n_finish], cell[:n_finish], cdf, columns, z, wide, at)
         for j in range(n_finish):
             value[dark[pending[j]]] = z[j] * k
-    # Gaussian regime
-    for i in range(n_bright):
-        gathered[i] = u[bright[i]]
-    normal_quantile_(gathered[:n_bright], z[:n_bright])
-    for i in range(n_bright):
-        x = bright[i]
-        value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
+    # Gaussian regime: over the whole row, blended in, where 2/5 of it or more is bright (the
+    # gather and scatter of the others then cost more than the quantiles they save)
+    if 5 * n_bright >= 2 * value.size:
+        normal_quantile_(u, z)
+        for x in range(value.size):
+            gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
+            value[x] = value[x] if lam[x] < exact_below else gaussian
+    else:
+        for i in range(n_bright):
+            gathered[i] = u[bright[i]]
+        normal_quantile_(gathered[:n_bright], z[:n_bright])
+        for i in range(n_bright):
+            x = bright[i]
+            value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
 
 
 @jit
