@@ -22,7 +22,7 @@ from ...constants import (
     SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
 )
 from . import jit
-from .fastmath import exp_, log_, power_
+from .fastmath import exp1, log1, power_
 from .rng import stream_key, uniform
 
 _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
@@ -34,11 +34,11 @@ _POW_FLOOR = np.float32(ISP_POW_FLOOR)
 
 
 @jit
-def normal_quantile_(u, w, out):
-    """``out = sqrt(2) erfinv(2u - 1)`` (``noise._normal_quantile``) over float32 arrays; ``w`` scratch."""
+def normal_quantile_(u, out):
+    """``out = sqrt(2) erfinv(2u - 1)`` (``noise._normal_quantile``) over float32 arrays (``out``
+    not ``u``)."""
     for i in range(u.size):
-        w[i] = u[i] * (np.float32(1.0) - u[i])
-    log_(w, out)
+        out[i] = log1(u[i] * (np.float32(1.0) - u[i]))
     for i in range(u.size):
         v = -out[i] - _LOG4
         t = v - np.float32(2.5)
@@ -69,21 +69,20 @@ def tukey_quantile_(u, lam, a, b, out):
     """``out = (u**lam - (1 - u)**lam) / lam`` (``noise._tukey_lambda_quantile``; the logistic
     for ``|lam| < 1e-6``) over float32 arrays; ``a``, ``b`` scratch. ``1 - u`` is exact on the
     grid of u, so ``log(1 - u)`` is as accurate as ``log1p(-u)``."""
-    for i in range(u.size):
-        b[i] = np.float32(1.0) - u[i]
-    log_(u, a)
-    log_(b, out)
     if abs(lam) < np.float32(1e-6):
         for i in range(u.size):
-            out[i] = a[i] - out[i]
+            out[i] = log1(u[i]) - log1(np.float32(1.0) - u[i])
         return
+    for i in range(u.size):  # one transcendental per loop: they overlap across elements
+        a[i] = log1(u[i]) * lam
     for i in range(u.size):
-        b[i] = a[i] * lam
-        a[i] = out[i] * lam
-    exp_(b, out)
-    exp_(a, b)
+        b[i] = log1(np.float32(1.0) - u[i]) * lam
     for i in range(u.size):
-        out[i] = (out[i] - b[i]) / lam
+        out[i] = exp1(a[i])
+    for i in range(u.size):
+        a[i] = exp1(b[i])
+    for i in range(u.size):
+        out[i] = (out[i] - a[i]) / lam
 
 
 # u bins of the kernel's code table (:func:`poisson_tables`): 256 int16 per lambda row (1 MiB at
@@ -95,6 +94,9 @@ _CODE_U_BINS = np.float32(CODE_U_BINS)
 
 
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
+# margin for float64 rounding in the three-term CDF series (its terms are below 1, each rounding
+# ~1e-16): a count is decided by the series only where u is farther than this from its bounds
+_ROUNDING = 1e-13
 _INV_INTEGER = tuple(1.0 / max(i, 1) for i in range(SHIFT_TERMS))
 
 
@@ -109,121 +111,146 @@ def exp_minus(h):
 
 
 @jit
-def poisson_finish(lam, u, column, cdf, columns):
-    """``min{k >= column - 7 : F(k; lam) > u}`` (float64; ``column`` a CDF-table column at or
-    below the answer's), as ``noise._exact_poisson_finish``: with ``lam = lam_j + h``,
-    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)``, the terms ``i >= 7`` dropped (< 1e-14).
-    ``cdf`` is the flattened CDF table, ``columns`` its row length."""
-    scaled = np.float64(lam * _INV_STEP)
-    row = np.uint64(scaled)
-    h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
-    at = row * np.uint64(columns) + np.uint64(column)
-    weight = exp_minus(h)  # P(0; h), then P(i; h) = P(i - 1; h) h / i
-    cdf_k = weight * cdf[at]
-    cdf_below = weight * cdf[at - np.uint64(1)]
+def poisson_finish_(lam, u, column, cdf, columns, out, wide, at):
+    """``out[j] = min{k >= column[j] - 7 : F(k; lam[j]) > u[j]}`` for the ``n`` elements of
+    the 1-D ``lam``, ``u`` (float32) and ``column`` (CDF-table columns at or below the answers'),
+    as ``noise._exact_poisson_finish``: with ``lam = lam_j + h``,
+    ``F(k; lam) = sum_i P(i; h) F(k - i; lam_j)``, the terms ``i >= 7`` dropped (< 1e-14), in
+    float64. ``cdf`` is the flattened CDF table, ``columns`` its row length; ``wide`` (4, n)
+    float64 and ``at`` (n,) uint64 are work buffers. Each term is one pass over the elements,
+    so their table reads overlap; the search up from the sums comes last."""
+    n = lam.size
+    h, weight, cdf_k, cdf_below = wide[0, :n], wide[1, :n], wide[2, :n], wide[3, :n]
+    for j in range(n):
+        scaled = np.float64(lam[j] * _INV_STEP)
+        row = np.uint64(scaled)
+        h[j] = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
+        at[j] = row * np.uint64(columns) + np.uint64(column[j])
+        weight[j] = exp_minus(h[j])  # P(0; h), then P(i; h) = P(i - 1; h) h / i
+        cdf_k[j] = weight[j] * cdf[at[j]]
+        cdf_below[j] = weight[j] * cdf[at[j] - np.uint64(1)]
     for i in range(1, SHIFT_TERMS):
-        weight = weight * h * _INV_INTEGER[i]
-        cdf_k += weight * cdf[at - np.uint64(i)]
-        cdf_below += weight * cdf[at - np.uint64(i + 1)]
-    pmf = cdf_k - cdf_below
-    mean = np.float64(row) * TABLE_LAMBDA_STEP + h
-    u64 = np.float64(u)
-    k = np.int64(column) - SHIFT_TERMS
-    while cdf_k <= u64:
-        k += 1
-        pmf = pmf * (mean / k)
-        cdf_k += pmf
-    return np.float32(k)
+        for j in range(n):
+            weight[j] = weight[j] * h[j] * _INV_INTEGER[i]
+            cdf_k[j] += weight[j] * cdf[at[j] - np.uint64(i)]
+            cdf_below[j] += weight[j] * cdf[at[j] - np.uint64(i + 1)]
+    for j in range(n):
+        pmf = cdf_k[j] - cdf_below[j]
+        mean = np.floor(np.float64(lam[j] * _INV_STEP)) * TABLE_LAMBDA_STEP + h[j]
+        u64 = np.float64(u[j])
+        k = np.int64(column[j]) - SHIFT_TERMS
+        total = cdf_k[j]
+        while total <= u64:
+            k += 1
+            pmf = pmf * (mean / k)
+            total += pmf
+        out[j] = np.float32(k)
 
 
 @jit
-def _indices_(lam, exact_below, dark, out):
-    """``out[:n]`` = the indices ``x`` with ``lam[x] < exact_below`` (``dark``) or ``>=`` (not);
-    returns ``n``. Branch-free compaction."""
-    n = 0
+def _split_(lam, exact_below, dark, bright):
+    """Indices of the elements with ``lam < exact_below`` into ``dark`` and the others into
+    ``bright``, in order (branch-free compaction); returns ``(n_dark, n_bright)``."""
+    n_dark = 0
+    n_bright = 0
     for x in range(lam.size):
-        out[n] = x
-        n += np.int64((lam[x] < exact_below) == dark)
-    return n
+        is_dark = np.int32(lam[x] < exact_below)
+        dark[n_dark] = x
+        bright[n_bright] = x
+        n_dark += is_dark
+        n_bright += np.int32(1) - is_dark
+    return n_dark, n_bright
 
 
 @jit(error_model="numpy")  # lets the division by k vectorise
-def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index):
+def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide, at):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
     ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (4, width) float32 and ``index`` (3, width) int64 are work buffers.
+    ``work`` (4, width) float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and
+    ``at`` (width,) uint64 are work buffers. The row's
+    elements are first split by regime, so each runs only its own sampler:
 
-    * Below ``exact_below``, exact inversion ``X = min{k : F(k; lam) > u}``: the code table's
-      cell of ``(lam, u)`` gives ``X`` where it is unambiguous (looked up for the whole row where
-      a quarter of it or more is that dark, else for the gathered elements). In an ambiguous cell
+    * Below ``exact_below`` (the dark ones), exact inversion ``X = min{k : F(k; lam) > u}``: the
+      code table's cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
       (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
       and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
-      bracket and accepts it where ``F(k_j; lam_{j+1}) > u`` (the two are then equal); the rest
-      are finished exactly by :func:`poisson_finish`.
-    * At and above it, the Gaussian ``lam + sqrt(lam) Phi^-1(u)``: vectorised over the row and
-      blended in where a quarter of it or more is that bright, else over the gathered elements.
+      bracket, then ``F(k_j; lam)`` and ``F(k_j + 1; lam)`` from three terms of
+      ``F(k; lam_j + h) = sum_i P(i; h) F(k - i; lam_j)`` with the rest bounded by ``h**3 / 6``
+      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (0.2 % of
+      a night frame's elements) are finished exactly by :func:`poisson_finish_`.
+    * At and above it (the bright ones), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised
+      over their gathered uniforms, or over the whole row and blended in where 2/5 of it or more
+      is bright.
     """
     lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
-    cell, pending, bright = index[0], index[1], index[2]
-    rows = code.size // CODE_U_BINS
-    top = np.float32(rows - 2)  # bright elements look up a valid cell too, then are overwritten
-    n_dark = 0
+    dark, bright, cell, pending = index[0], index[1], index[2], index[3]
     for x in range(value.size):  # vectorised
         lam[x] = max(value[x] / k, np.float32(0.0))
-        row = np.int64(min(lam[x] * _INV_STEP, top))
-        cell[x] = row * CODE_U_BINS + np.int64(u[x] * _CODE_U_BINS)
-        n_dark += np.int64(lam[x] < exact_below)
+    n_dark, n_bright = _split_(lam, exact_below, dark, bright)
+    # exact regime: each loop does one thing, so the gather and the arithmetic stay apart
+    for i in range(n_dark):
+        x = dark[i]
+        cell[i] = np.int32(lam[x] * _INV_STEP) * np.int32(CODE_U_BINS) + np.int32(u[x] * _CODE_U_BINS)
+    for i in range(n_dark):
+        cell[i] = code[cell[i]]
     n_pending = 0
-    if 4 * n_dark >= value.size:  # many: one load each, no branch (the comparisons are unpredictable)
-        for x in range(value.size):
-            c = code[cell[x]]
-            value[x] = np.float32(c) * k
-            cell[x] = -1 - c  # the lower bracket, read where the cell is ambiguous
-            pending[n_pending] = x
-            n_pending += np.int64((c < 0) & (lam[x] < exact_below))
-    elif n_dark:  # a few (the shadows of a day frame): gathered first
-        n = _indices_(lam, exact_below, True, bright)  # free here: this row takes the whole-row Gaussian
-        for i in range(n):
-            x = bright[i]
-            c = code[cell[x]]
-            value[x] = np.float32(c) * k
-            cell[x] = -1 - c
-            pending[n_pending] = x
-            n_pending += np.int64(c < 0)
-    n_bright = value.size - n_dark
-    if 4 * n_bright >= value.size:  # many: over the whole row, vectorised, then blended in
-        normal_quantile_(u, scratch, z)
+    for i in range(n_dark):
+        c = cell[i]
+        value[dark[i]] = np.float32(c) * k
+        pending[n_pending] = i
+        n_pending += np.int32(c < 0)
+    n_finish = 0
+    for j in range(n_pending):  # the ambiguous cells: a step up the row, then a bounded series
+        i = pending[j]
+        x = dark[i]
+        scaled = np.float64(lam[x] * _INV_STEP)
+        row = np.uint64(scaled)
+        h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
+        u64 = np.float64(u[x])
+        row_at = row * np.uint64(columns)
+        start = row_at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
+        # k_j = min{k : F(k; lam_j) > u} within two steps up the (non-decreasing) row
+        below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
+        here = start + np.uint64(below_0) + np.uint64(below_1)
+        # F(k; lam) = exp(-h) (F(k) + h F(k-1) + h^2/2 F(k-2)) + R with 0 <= R <= h^3/6 (F here lam_j)
+        weight = exp_minus(h)
+        half_h2 = np.float64(0.5) * h * h
+        f_k = weight * (cdf[here] + h * cdf[here - np.uint64(1)] + half_h2 * cdf[here - np.uint64(2)])
+        f_next = weight * (cdf[here + np.uint64(1)] + h * cdf[here] + half_h2 * cdf[here - np.uint64(1)])
+        tail = half_h2 * h * (np.float64(1.0) / 3.0) + _ROUNDING
+        is_k = f_k - _ROUNDING > u64  # F(k_j; lam) > u: X = k_j (X >= k_j as F(k_j - 1; lam) <= u)
+        is_next = (f_k + tail <= u64) & (f_next - _ROUNDING > u64)  # X = k_j + 1
+        column = here - row_at + np.uint64(is_next)
+        value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
+        pending[n_finish] = i  # overwrites only entries already read
+        cell[i] = np.int32(here - row_at)
+        n_finish += np.int32((below_1 & below_2) | ~(is_k | is_next))
+    if n_finish:
+        for j in range(n_finish):  # gathered: lam, u, the column reached, then the counts
+            i = pending[j]
+            x = dark[i]
+            gathered[j] = lam[x]
+            scratch[j] = u[x]
+            cell[j] = cell[i]  # j <= i: overwrites only entries already read
+        poisson_finish_(gathered[:n_finish], scratch[:n_finish], cell[:n_finish], cdf, columns, z, wide, at)
+        for j in range(n_finish):
+            value[dark[pending[j]]] = z[j] * k
+    # Gaussian regime: over the whole row, blended in, where 2/5 of it or more is bright (the
+    # gather and scatter of the others then cost more than the quantiles they save)
+    if 5 * n_bright >= 2 * value.size:
+        normal_quantile_(u, z)
         for x in range(value.size):
             gaussian = (z[x] * math.sqrt(lam[x]) + lam[x]) * k
             value[x] = value[x] if lam[x] < exact_below else gaussian
-    elif n_bright:  # a few (a night's lights): gathered
-        n = _indices_(lam, exact_below, False, bright)
-        for i in range(n):
+    else:
+        for i in range(n_bright):
             gathered[i] = u[bright[i]]
-        normal_quantile_(gathered[:n], scratch[:n], z[:n])
-        for i in range(n):
+        normal_quantile_(gathered[:n_bright], z[:n_bright])
+        for i in range(n_bright):
             x = bright[i]
             value[x] = (z[i] * math.sqrt(lam[x]) + lam[x]) * k
-    stride = np.uint64(columns)
-    n_finish = 0
-    for i in range(n_pending):  # the ambiguous cells, by the same branch-free search
-        x = pending[i]
-        row = np.uint64(lam[x] * _INV_STEP)
-        u64 = np.float64(u[x])
-        at = row * stride
-        start = at + np.uint64(cell[x] + SHIFT_TERMS)
-        # two steps up the (non-decreasing) row from three independent loads
-        below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
-        column = start - at + np.uint64(below_0) + np.uint64(below_1)
-        value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
-        pending[n_finish] = x  # overwrites only entries already read
-        cell[x] = column
-        n_finish += np.int64((below_1 & below_2) | (cdf[at + stride + column] <= u64))
-    for i in range(n_finish):
-        x = pending[i]
-        value[x] = poisson_finish(lam[x], u[x], cell[x], cdf, columns) * k
 
 
 @jit
@@ -255,12 +282,13 @@ def noise_chain(
     scratch = np.empty(width, np.float32)
     scratch_2 = np.empty(width, np.float32)
     work = np.empty((4, width), np.float32)
-    index = np.empty((3, width), np.int64)
+    index = np.empty((4, width), np.int32)
+    wide = np.empty((4, width), np.float64)
+    at = np.empty(width, np.uint64)
     columns = cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
     offsets = np.empty(2 * height if packed else height, np.float32)  # one per sensor row
-    row_scratch = np.empty(offsets.size, np.float32)
     for b in range(batch):
         to_raw = white_level / ratio[b]
         to_linear = ratio[b] / white_level
@@ -269,7 +297,7 @@ def noise_chain(
         offsets[:] = 0.0
         if row:
             uniforms_(stream_key(seeds[b], STREAM_ROW), 0, offsets)
-            normal_quantile_(offsets.copy(), row_scratch, offsets)
+            normal_quantile_(offsets.copy(), offsets)
             offsets *= row_scale[b]
         for c in range(channels):
             for y in range(height):
@@ -281,25 +309,26 @@ def noise_chain(
                     value[:] = data[b, c, y]
                 if shot:
                     uniforms_(shot_key, base, u)
-                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index)
+                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index, wide, at)
                 if read != READ_NONE:
                     uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
-                        normal_quantile_(u, scratch, z)
+                        normal_quantile_(u, z)
                     else:
                         tukey_quantile_(u, tukey_lambda[b], scratch, scratch_2, z)
-                    for x in range(width):
-                        value[x] += z[x] * scale
+                else:
+                    z[:] = 0.0
                 offset = bias_dn[b, c] + offsets[2 * y + c // 2 if packed else y]
-                for x in range(width):
-                    value[x] += offset
-                if quantize:
-                    for x in range(width):
-                        value[x] = np.rint(value[x])
+                for x in range(width):  # read noise, offset, rounding and the way back to linear, one pass
+                    v = value[x] + z[x] * scale
+                    v += offset
+                    if quantize:
+                        v = np.rint(v)
+                    value[x] = min(max(v * to_linear, np.float32(0.0)), np.float32(1.0)) if gamma_isp else v
+                row_out = out[b, c, y]
                 if gamma_isp:
+                    power_(value, g_n, _POW_FLOOR, scratch, row_out)
                     for x in range(width):
-                        value[x] = min(max(value[x] * to_linear, np.float32(0.0)), np.float32(1.0))
-                    power_(value, g_n, _POW_FLOOR, scratch, value)
-                    for x in range(width):
-                        value[x] = min(value[x], np.float32(1.0))
-                out[b, c, y] = value
+                        row_out[x] = min(row_out[x], np.float32(1.0))
+                else:
+                    row_out[:] = value
