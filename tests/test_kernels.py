@@ -99,6 +99,20 @@ def test_normal_quantile_matches_scipy_on_the_whole_float32_grid():
     assert np.abs(z - special.ndtri(u.double().numpy())).max() < 1e-6
 
 
+def test_kernel_normal_quantile_matches_scipy_and_the_torch_path_on_the_whole_float32_grid():
+    """The kernel's own Phi^-1 (read, row and Gaussian shot noise), tail branch included. The
+    image comparisons allow 5e-4 of the elements to differ (rare count flips): a kernel with its
+    tail branch dropped (0.34 % of the uniforms, errors up to 55 sigma) passed
+    test_cpu_kernel_equals_the_torch_path. Measured on this grid: 9.2e-7 from float64 ndtri (the
+    torch path's bound above; the kernel's bits are the same on every CPU), 4.8e-7 from the torch
+    path (1 float32 ulp at |z| >= 4)."""
+    u = torch.cat([torch.tensor([2**-25]), torch.arange(1, 2**24, dtype=torch.float64).mul(2**-24)]).float()
+    z = np.empty(u.numel(), np.float32)
+    noise_kernel.normal_quantile_(u.numpy(), z)
+    assert np.abs(z - special.ndtri(u.double().numpy())).max() < 1e-6
+    assert np.abs(z - fn._normal_quantile(u).numpy()).max() <= 1e-6
+
+
 def image(b=2, h=37, w=53, seed=0):
     x = torch.rand(b, 3, h, w, generator=gen(seed))
     x[0, :, :2] = 0.0  # black (exact Poisson at 0) and white (Gaussian regime) rows
