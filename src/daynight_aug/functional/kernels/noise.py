@@ -169,8 +169,8 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
 
     ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
     ``work`` (4, width) float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and
-    ``at`` (width,) uint64 are work buffers. The row's
-    elements are first split by regime, so each runs only its own sampler:
+    ``at`` (width,) uint64 are work buffers. The row's elements are first split by regime, so
+    each runs only its own sampler:
 
     * Below ``exact_below`` (the dark ones), exact inversion ``X = min{k : F(k; lam) > u}``: the
       code table's cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
@@ -226,7 +226,8 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
         value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
         pending[n_finish] = i  # overwrites only entries already read
         cell[i] = np.int32(here - row_at)
-        n_finish += np.int32((below_1 & below_2) | ~(is_k | is_next))
+        settled = np.int32(is_k | is_next) - np.int32(below_1 & below_2)  # 1, or 0 (-1) if open
+        n_finish += np.int32(settled < 1)
     if n_finish:
         for j in range(n_finish):  # gathered: lam, u, the column reached, then the counts
             i = pending[j]
