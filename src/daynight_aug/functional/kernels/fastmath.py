@@ -125,19 +125,20 @@ else:  # pragma: no cover - numba missing: the kernels do not run, but the modul
 
 
 @jit
+def horner(coefficients, t):
+    """``sum_i c_i t**(n - i)`` of a float32 tuple ``coefficients`` (highest degree first), by
+    Horner's rule: one multiply and one add per coefficient, in this order (no contraction)."""
+    p = coefficients[0]
+    for c in coefficients[1:]:
+        p = p * t + c
+    return p
+
+
+@jit
 def log1(x):
     """``log x`` of one positive, normal float32: ``e log 2 + log1p(m - 1)``, the mantissa
     ``m`` in ``[sqrt(1/2), sqrt(2))``; within 4e-7 absolute (relative where ``|log x| > 1``)."""
-    t = mantissa(x) - _ONE
-    p = _LOG1P[0]
-    p = p * t + _LOG1P[1]
-    p = p * t + _LOG1P[2]
-    p = p * t + _LOG1P[3]
-    p = p * t + _LOG1P[4]
-    p = p * t + _LOG1P[5]
-    p = p * t + _LOG1P[6]
-    p = p * t + _LOG1P[7]
-    return p + exponent(x) * _LN2
+    return horner(_LOG1P, mantissa(x) - _ONE) + exponent(x) * _LN2
 
 
 @jit
@@ -147,14 +148,7 @@ def exp1(x):
     v = min(max(x, _EXP_LOW), _EXP_HIGH)
     n = np.float32(np.rint(v * _INV_LN2))
     r = (v - n * _LN2_HI) - n * _LN2_LO
-    p = _EXP[0]
-    p = p * r + _EXP[1]
-    p = p * r + _EXP[2]
-    p = p * r + _EXP[3]
-    p = p * r + _EXP[4]
-    p = p * r + _EXP[5]
-    p = p * r + _EXP[6]
-    return scale2(p, n)
+    return scale2(horner(_EXP, r), n)
 
 
 @jit

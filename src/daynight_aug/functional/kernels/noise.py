@@ -22,7 +22,7 @@ from ...constants import (
     SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
 )
 from . import jit
-from .fastmath import exp1, log1, power_
+from .fastmath import exp1, horner, log1, power_
 from .rng import stream_key, uniform
 
 _C = tuple(np.float32(c) for c in NORMAL_CENTRAL)
@@ -41,26 +41,8 @@ def normal_quantile_(u, out):
         out[i] = log1(u[i] * (np.float32(1.0) - u[i]))
     for i in range(u.size):
         v = -out[i] - _LOG4
-        t = v - np.float32(2.5)
-        p = _C[0]
-        p = p * t + _C[1]
-        p = p * t + _C[2]
-        p = p * t + _C[3]
-        p = p * t + _C[4]
-        p = p * t + _C[5]
-        p = p * t + _C[6]
-        p = p * t + _C[7]
-        p = p * t + _C[8]
-        t = math.sqrt(v) - np.float32(3.0)
-        q = _T[0]
-        q = q * t + _T[1]
-        q = q * t + _T[2]
-        q = q * t + _T[3]
-        q = q * t + _T[4]
-        q = q * t + _T[5]
-        q = q * t + _T[6]
-        q = q * t + _T[7]
-        q = q * t + _T[8]
+        p = horner(_C, v - np.float32(2.5))
+        q = horner(_T, math.sqrt(v) - np.float32(3.0))
         out[i] = (p if v < _TAIL_FROM else q) * (u[i] * np.float32(2.0) - np.float32(1.0))
 
 
