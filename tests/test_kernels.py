@@ -13,6 +13,7 @@ from scipy import special, stats
 from daynight_aug import DayToNight, ImagingNoise, ImagingNoiseParams, _rng
 from daynight_aug.functional import cpu
 from daynight_aug.functional import noise as fn
+from daynight_aug.functional.poisson_tables import largest_count
 from daynight_aug.functional.kernels import noise as noise_kernel
 
 numba = pytest.importorskip("numba")
@@ -189,22 +190,27 @@ def test_row_noise_is_shared_by_the_channels_of_a_sensor_row_in_both_paths(chann
     assert torch.equal(reference, reference[..., :1].expand_as(reference))
 
 
-def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes():
-    # means spread over the exact regime (code table; ambiguous cells decided by the bounded
-    # three-term series, the rest finished in float64) and across the threshold into the Gaussian
-    # one; the counts must agree exactly
+@pytest.mark.parametrize("exact_below, dtype", [(fn.EXACT_POISSON_BELOW, np.int8), (128.0, np.int16)])
+def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes(exact_below, dtype):
+    # means spread over the exact regime (code table, int8 at 1024 u bins where the counts fit,
+    # else int16 at 256; ambiguous cells decided by the bounded three-term series, the rest
+    # finished in float64) and across the threshold into the Gaussian one; the counts must agree
+    # exactly
+    code, _ = cpu.poisson_tables(exact_below)
+    assert code.dtype == dtype and code.shape[1] == (1024 if dtype == np.int8 else 256)
+    assert -1 - largest_count(exact_below) <= code.min() and code.max() <= largest_count(exact_below)
     gain = torch.tensor([0.5, 2.0])
-    lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * 80
+    lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * (exact_below * 1.25)
     lam[:, :, :8] = torch.arange(8.0)[:, None] / 32  # exactly on table rows, 0 included
     lam[:, :, 8:96] = torch.rand(2, 1, 88, 256, generator=gen(6)) * 4  # small means: wide ambiguous cells
     raw = lam * gain[:, None, None, None]
     seeds = torch.tensor([11, -12])
     fused = cpu.noise_chain(
         raw, seeds, torch.ones(2), False, 1000.0, 1 / 2.2, gain=gain, read=fn.READ_NONE, read_scale=None,
-        tukey_lambda=None, row_scale=None, bias_dn=None, quantize=False, exact_below=fn.EXACT_POISSON_BELOW,
+        tukey_lambda=None, row_scale=None, bias_dn=None, quantize=False, exact_below=exact_below,
     )
-    reference = fn.counter_noise(raw, seeds, gain=gain, fused=False)  # the torch path's own tables and finish
-    exact = lam < fn.EXACT_POISSON_BELOW
+    reference = fn.counter_noise(raw, seeds, gain=gain, exact_below=exact_below, fused=False)  # the torch path's own tables
+    exact = lam < exact_below
     assert exact.float().mean() > 0.7
     assert torch.equal(fused[exact], reference[exact])
     assert (fused[~exact] - reference[~exact]).abs().max() <= 1e-4 * raw.max()

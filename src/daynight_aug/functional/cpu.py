@@ -27,7 +27,7 @@ from .kernels import geometry as geometry_kernels
 from .kernels import noise as noise_kernels
 from .kernels import numba
 from .kernels import shading as shading_kernels
-from .poisson_tables import poisson_table_arrays
+from .poisson_tables import largest_count, poisson_table_arrays
 
 ENV_SWITCH = "DAYNIGHT_AUG_KERNELS"
 # (kernel name, argument types) numba could not compile, and every failure's message, in order
@@ -105,10 +105,12 @@ def channels_last(tensor: torch.Tensor) -> np.ndarray:
 @functools.lru_cache(maxsize=8)
 def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
     """``(code, cdf)`` for :func:`.kernels.noise.shot_noise_`: the code table of
-    :func:`~.poisson_tables.poisson_table_arrays` at ``kernels.noise.CODE_U_BINS`` u bins and its
-    float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
-    code, cdf, _ = poisson_table_arrays(float(exact_below), noise_kernels.CODE_U_BINS)
-    return code, cdf
+    :func:`~.poisson_tables.poisson_table_arrays` as int8 at 1024 u bins where its counts fit
+    in int8 (``exact_below`` up to about 80), else int16 at 256 bins (see
+    ``kernels.noise``), and its float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
+    small = largest_count(exact_below) <= np.iinfo(np.int8).max
+    code, cdf, _ = poisson_table_arrays(float(exact_below), 1024 if small else 256)
+    return code.astype(np.int8 if small else np.int16), cdf
 
 
 def noise_chain(

@@ -60,3 +60,11 @@ def poisson_table_arrays(threshold: float, u_bins: int = TABLE_U_BINS) -> tuple[
     }
     padded = np.pad(cdf[:-1], ((0, 0), (SHIFT_TERMS, 0)))
     return code, padded, brackets
+
+
+def largest_count(threshold: float) -> int:
+    """The largest count (and lower bracket) a code table of :func:`poisson_table_arrays` at
+    ``threshold`` holds: ``X(u, lam)`` at the largest uniform and the largest tabulated mean
+    (``X`` is non-decreasing in both), one more than scipy's quantile there for safety."""
+    rows = int(math.ceil(threshold / TABLE_LAMBDA_STEP)) + 2
+    return int(stats.poisson.ppf(1.0 - 2.0**-UNIFORM_BITS, (rows - 1) * TABLE_LAMBDA_STEP)) + 1

@@ -67,12 +67,12 @@ def tukey_quantile_(u, lam, a, b, out):
         out[i] = (out[i] - a[i]) / lam
 
 
-# u bins of the kernel's code table (:func:`poisson_tables`): 256 int16 per lambda row (1 MiB at
-# exact_below = 64) stay in a core's L2 cache, where the torch path's 2048 per row (8 MiB) are read
-# at random from memory; the more ambiguous cells this leaves (5-22 % per row against 1-3 %) cost a
-# short search of the CDF table each (measured: the whole exact regime ~1.6x faster).
-CODE_U_BINS = 256
-_CODE_U_BINS = np.float32(CODE_U_BINS)
+# The kernel's code table (:func:`daynight_aug.functional.cpu.poisson_tables`) is int8 at 1024
+# u bins (2 MiB at exact_below = 64) where its counts fit in int8, else int16 at 256 bins: of a
+# night frame's elements 2 % against 7.7 % then fall in ambiguous cells (each a short search of
+# the CDF table), and the table is read for a row's elements in one contiguous pass (measured on
+# Zen 5: the shot noise 2.9 -> 2.2 ms at 768x256, against 256 int16 bins read through the dark
+# elements' indices).
 
 
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
@@ -129,70 +129,58 @@ def poisson_finish_(lam, u, column, cdf, columns, out, wide, at):
         out[j] = np.float32(k)
 
 
-@jit
-def _split_(lam, exact_below, dark, bright):
-    """Indices of the elements with ``lam < exact_below`` into ``dark`` and the others into
-    ``bright``, in order (branch-free compaction); returns ``(n_dark, n_bright)``."""
-    n_dark = 0
-    n_bright = 0
-    for x in range(lam.size):
-        is_dark = np.int32(lam[x] < exact_below)
-        dark[n_dark] = x
-        bright[n_bright] = x
-        n_dark += is_dark
-        n_bright += np.int32(1) - is_dark
-    return n_dark, n_bright
-
-
 @jit(error_model="numpy")  # lets the division by k vectorise
-def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide, at):
+def shot_noise_(value, u, k, exact_below, code, bins, cdf, columns, work, index, wide, at):
     """``value = k Poisson(value / k)`` in place from the uniforms ``u``: ``noise.poisson``'s
     two regimes, the value of ``noise._poisson_from_uniform`` for each element.
 
-    ``code`` and ``cdf`` are :func:`poisson_tables` flattened, ``columns`` the CDF row length;
-    ``work`` (4, width) float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and
-    ``at`` (width,) uint64 are work buffers. The row's elements are first split by regime, so
-    each runs only its own sampler:
+    ``code`` and ``cdf`` are :func:`~daynight_aug.functional.cpu.poisson_tables` flattened
+    (``bins`` u bins per code row, ``columns`` entries per CDF row); ``work`` (4, width)
+    float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and ``at`` (width,) uint64
+    are work buffers.
 
-    * Below ``exact_below`` (the dark ones), exact inversion ``X = min{k : F(k; lam) > u}``: the
-      code table's cell of ``(lam, u)`` gives ``X`` where it is unambiguous. In an ambiguous cell
-      (``lam`` in ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}``
-      and ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower
-      bracket, then ``F(k_j; lam)`` and ``F(k_j + 1; lam)`` from three terms of
+    * Below ``exact_below`` (the dark elements), exact inversion ``X = min{k : F(k; lam) > u}``:
+      the code table's cell of ``(lam, u)``, read for the whole row (the bright elements' rows
+      clamped to the last), gives ``X`` where it is unambiguous. In an ambiguous cell (``lam`` in
+      ``[lam_j, lam_{j+1})``), ``X`` lies between ``k_j = min{k : F(k; lam_j) > u}`` and
+      ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower bracket,
+      then ``F(k_j; lam)`` and ``F(k_j + 1; lam)`` from three terms of
       ``F(k; lam_j + h) = sum_i P(i; h) F(k - i; lam_j)`` with the rest bounded by ``h**3 / 6``
-      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (0.2 % of
-      a night frame's elements) are finished exactly by :func:`poisson_finish_`.
-    * At and above it (the bright ones), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``, vectorised
-      over their gathered uniforms, or over the whole row and blended in where 2/5 of it or more
-      is bright.
+      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (0.1-0.2 %
+      of a night frame's elements) are finished exactly by :func:`poisson_finish_`.
+    * At and above it (the bright elements), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``,
+      vectorised over their gathered uniforms, or over the whole row and blended in where 2/5 of
+      it or more is bright.
     """
     lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
-    dark, bright, cell, pending = index[0], index[1], index[2], index[3]
-    for x in range(value.size):  # vectorised
+    cell, pending, bright = index[0], index[1], index[2]
+    last_row = np.float32(code.size // bins - 1)
+    u_bins = np.float32(bins)
+    # each loop does one thing (vectorised; the gather apart from the arithmetic)
+    for x in range(value.size):
         lam[x] = max(value[x] / k, np.float32(0.0))
-    n_dark, n_bright = _split_(lam, exact_below, dark, bright)
-    # exact regime: each loop does one thing, so the gather and the arithmetic stay apart
-    for i in range(n_dark):
-        x = dark[i]
-        cell[i] = np.int32(lam[x] * _INV_STEP) * np.int32(CODE_U_BINS) + np.int32(u[x] * _CODE_U_BINS)
-    for i in range(n_dark):
-        cell[i] = code[cell[i]]
+        cell[x] = np.int32(min(lam[x] * _INV_STEP, last_row)) * np.int32(bins) + np.int32(u[x] * u_bins)
+    for x in range(value.size):
+        cell[x] = code[cell[x]]
+    for x in range(value.size):
+        value[x] = np.float32(cell[x]) * k
     n_pending = 0
-    for i in range(n_dark):
-        c = cell[i]
-        value[dark[i]] = np.float32(c) * k
-        pending[n_pending] = i
-        n_pending += np.int32(c < 0)
+    n_bright = 0
+    for x in range(value.size):  # branch-free compaction: the ambiguous dark ones, the bright ones
+        is_dark = np.int32(lam[x] < exact_below)
+        pending[n_pending] = x
+        bright[n_bright] = x
+        n_pending += is_dark & np.int32(cell[x] < 0)
+        n_bright += np.int32(1) - is_dark
     n_finish = 0
     for j in range(n_pending):  # the ambiguous cells: a step up the row, then a bounded series
-        i = pending[j]
-        x = dark[i]
+        x = pending[j]
         scaled = np.float64(lam[x] * _INV_STEP)
         row = np.uint64(scaled)
         h = (scaled - np.float64(row)) * TABLE_LAMBDA_STEP
         u64 = np.float64(u[x])
         row_at = row * np.uint64(columns)
-        start = row_at + np.uint64(-1 - cell[i] + SHIFT_TERMS)  # the cell's lower bracket, padded
+        start = row_at + np.uint64(-1 - cell[x] + SHIFT_TERMS)  # the cell's lower bracket, padded
         # k_j = min{k : F(k; lam_j) > u} within two steps up the (non-decreasing) row
         below_0, below_1, below_2 = cdf[start] <= u64, cdf[start + 1] <= u64, cdf[start + 2] <= u64
         here = start + np.uint64(below_0) + np.uint64(below_1)
@@ -206,20 +194,19 @@ def shot_noise_(value, u, k, exact_below, code, cdf, columns, work, index, wide,
         is_next = (f_k + tail <= u64) & (f_next - _ROUNDING > u64)  # X = k_j + 1
         column = here - row_at + np.uint64(is_next)
         value[x] = np.float32(np.int64(column) - SHIFT_TERMS) * k
-        pending[n_finish] = i  # overwrites only entries already read
-        cell[i] = np.int32(here - row_at)
+        pending[n_finish] = x  # overwrites only entries already read
+        cell[x] = np.int32(here - row_at)
         settled = np.int32(is_k | is_next) - np.int32(below_1 & below_2)  # 1, or 0 (-1) if open
         n_finish += np.int32(settled < 1)
     if n_finish:
         for j in range(n_finish):  # gathered: lam, u, the column reached, then the counts
-            i = pending[j]
-            x = dark[i]
+            x = pending[j]
             gathered[j] = lam[x]
             scratch[j] = u[x]
-            cell[j] = cell[i]  # j <= i: overwrites only entries already read
+            cell[j] = cell[x]  # j <= x: overwrites only entries already read
         poisson_finish_(gathered[:n_finish], scratch[:n_finish], cell[:n_finish], cdf, columns, z, wide, at)
         for j in range(n_finish):
-            value[dark[pending[j]]] = z[j] * k
+            value[pending[j]] = z[j] * k
     # Gaussian regime: over the whole row, blended in, where 2/5 of it or more is bright (the
     # gather and scatter of the others then cost more than the quantiles they save)
     if 5 * n_bright >= 2 * value.size:
@@ -268,7 +255,7 @@ def noise_chain(
     index = np.empty((4, width), np.int32)
     wide = np.empty((4, width), np.float64)
     at = np.empty(width, np.uint64)
-    columns = cdf_table.shape[1]
+    bins, columns = code.shape[1], cdf_table.shape[1]
     code_flat, cdf_flat = code.reshape(-1), cdf_table.reshape(-1)
     packed = channels == PACKED_CHANNELS  # R, Gr on the even sensor rows, Gb, B on the odd ones
     offsets = np.empty(2 * height if packed else height, np.float32)  # one per sensor row
@@ -292,7 +279,7 @@ def noise_chain(
                     value[:] = data[b, c, y]
                 if shot:
                     uniforms_(shot_key, base, u)
-                    shot_noise_(value, u, k, exact_below, code_flat, cdf_flat, columns, work, index, wide, at)
+                    shot_noise_(value, u, k, exact_below, code_flat, bins, cdf_flat, columns, work, index, wide, at)
                 if read != READ_NONE:
                     uniforms_(read_key, base, u)
                     if read == READ_GAUSSIAN:
