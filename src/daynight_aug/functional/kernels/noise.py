@@ -69,7 +69,7 @@ def tukey_quantile_(u, lam, a, b, out):
 
 # The kernel's code table (:func:`daynight_aug.functional.cpu.poisson_tables`) is int8 at 1024
 # u bins (2 MiB at exact_below = 64) where its counts fit in int8, else int16 at 256 bins: of a
-# night frame's elements 2 % against 7.7 % then fall in ambiguous cells (each a short search of
+# night frame's elements 3.7 % against 7.7 % then fall in ambiguous cells (each a short search of
 # the CDF table), and the table is read for a row's elements in one contiguous pass (measured on
 # Zen 5: the shot noise 2.9 -> 2.2 ms at 768x256, against 256 int16 bins read through the dark
 # elements' indices).
@@ -146,7 +146,7 @@ def shot_noise_(value, u, k, exact_below, code, bins, cdf, columns, work, index,
       ``k_{j+1}``: a branch-free step finds ``k_j`` within two steps of the cell's lower bracket,
       then ``F(k_j; lam)`` and ``F(k_j + 1; lam)`` from three terms of
       ``F(k; lam_j + h) = sum_i P(i; h) F(k - i; lam_j)`` with the rest bounded by ``h**3 / 6``
-      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (0.1-0.2 %
+      settle ``X = k_j`` or ``k_j + 1`` where ``u`` lies outside that bound; the rest (under 0.2 %
       of a night frame's elements) are finished exactly by :func:`poisson_finish_`.
     * At and above it (the bright elements), the Gaussian ``lam + sqrt(lam) Phi^-1(u)``,
       vectorised over their gathered uniforms, or over the whole row and blended in where 2/5 of
