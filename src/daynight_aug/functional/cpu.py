@@ -109,7 +109,8 @@ def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
     in int8 (``exact_below`` up to about 80), else int16 at 256 bins (see
     ``kernels.noise``), and its float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
     small = largest_count(exact_below) <= np.iinfo(np.int8).max
-    code, cdf, _ = poisson_table_arrays(float(exact_below), 1024 if small else 256)
+    # uncached: the int16 table at 1024 bins (4 MiB) is only the int8 one's source
+    code, cdf, _ = poisson_table_arrays.__wrapped__(float(exact_below), 1024 if small else 256)
     return code.astype(np.int8 if small else np.int16), cdf
 
 
