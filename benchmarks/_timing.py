@@ -107,6 +107,18 @@ def vector_isa() -> str:
     return f"ATen CPU capability {torch.backends.cpu.get_cpu_capability()}, flags {' '.join(present) or 'none of avx512f/avx2/fma/neon'}"
 
 
+def numba_target() -> str:
+    """The CPU numba compiles the kernels for: ``NUMBA_CPU_NAME`` if set, else LLVM's name of the
+    host (e.g. ``znver5``, ``skylake-avx512``: the microarchitecture, which the model name
+    "AMD EPYC" of a virtual machine does not tell)."""
+    try:
+        import llvmlite.binding as llvm
+        import numba
+    except ImportError:
+        return "no numba"
+    return numba.config.CPU_NAME or llvm.get_host_cpu_name()
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -114,7 +126,10 @@ def machine() -> str:
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, {vector_isa()}, torch {torch.__version__}, OpenCV {cv2.__version__}"
+    return (
+        f"{cpu}, {os.cpu_count()} cores, {vector_isa()}, numba target {numba_target()}, "
+        f"torch {torch.__version__}, OpenCV {cv2.__version__}"
+    )
 
 
 def print_table(title: str, rows: list[tuple[str, float]], reference: dict[str, float]) -> None:
