@@ -18,6 +18,7 @@ from daynight_aug.functional.kernels import noise as noise_kernel
 
 numba = pytest.importorskip("numba")
 from daynight_aug.functional.kernels import rng as kernel_rng  # noqa: E402
+from daynight_aug.functional.kernels.compress import append_where  # noqa: E402
 
 Z = 5.0
 N = 1 << 20
@@ -214,6 +215,22 @@ def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes(exact_belo
     assert exact.float().mean() > 0.7
     assert torch.equal(fused[exact], reference[exact])
     assert (fused[~exact] - reference[~exact]).abs().max() <= 1e-4 * raw.max()
+
+
+@pytest.mark.parametrize("size", [0, 1, 15, 16, 17, 47, 768, 1242])
+def test_append_where_gives_the_flagged_indices_in_order(size):
+    # 16 lanes at a time by a compress store, the rest by the scalar loop: both must give numpy's
+    # indices, and write nothing past out[size - 1] (the sentinel stays)
+    rng = np.random.default_rng(size)
+    flags = rng.integers(0, 4, size).astype(np.int32)
+    flags[: size // 3] = 1  # a run of one kind, as runs of like pixels
+    for bit in (1, 2):
+        out = np.full(size + 1, -7, np.int32)
+        n = append_where(flags, np.int32(bit), out)
+        expected = np.flatnonzero(flags & bit)
+        assert n == expected.size
+        np.testing.assert_array_equal(out[:n], expected)
+        assert out[size] == -7
 
 
 def test_kernel_is_used_on_cpu_and_the_fallback_when_numba_is_missing(monkeypatch):

@@ -82,7 +82,8 @@ def test_the_checker_sees_a_private_import_and_a_private_attribute(tmp_path):
 
 
 def test_kernels_import_only_numpy_numba_and_the_shared_constants():
-    allowed = {"numpy", "numba", "math", "__future__", "daynight_aug.constants", "daynight_aug.functional.kernels"}
+    # llvmlite is numba's own LLVM binding (installed with it): intrinsics build their IR with it
+    allowed = {"numpy", "numba", "llvmlite", "math", "__future__", "daynight_aug.constants", "daynight_aug.functional.kernels"}
     for path in sorted((PACKAGE / "functional" / "kernels").glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):

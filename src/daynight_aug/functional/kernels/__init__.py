@@ -6,8 +6,8 @@ and its torch path agree to float rounding (tested). Kernels are compiled by num
 and cached on disk (``cache=True``: no compiler is needed at run time, and a warm cache loads in
 milliseconds); they release the GIL.
 
-The kernels work on numpy arrays and depend only on numpy, numba and
-:mod:`daynight_aug.constants`; :mod:`daynight_aug.functional.cpu` hands them torch tensors and
+The kernels work on numpy arrays and depend only on numpy, numba (with its llvmlite, in which
+intrinsics write their LLVM IR) and :mod:`daynight_aug.constants`; :mod:`daynight_aug.functional.cpu` hands them torch tensors and
 decides when they run.
 """
 

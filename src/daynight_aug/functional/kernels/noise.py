@@ -22,6 +22,7 @@ from ...constants import (
     SHIFT_TERMS, STREAM_READ, STREAM_ROW, STREAM_SHOT, TABLE_LAMBDA_STEP,
 )
 from . import jit
+from .compress import append_where
 from .fastmath import exp1, horner, log1, power_
 from .rng import stream_key, uniform
 
@@ -75,6 +76,7 @@ def tukey_quantile_(u, lam, a, b, out):
 # elements' indices).
 
 
+_AMBIGUOUS, _BRIGHT = np.int32(1), np.int32(2)  # flag bits of shot_noise_'s elements
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
 # margin for float64 rounding in the three-term CDF series (its terms are below 1, each rounding
 # ~1e-16): a count is decided by the series only where u is farther than this from its bounds
@@ -137,7 +139,9 @@ def shot_noise_(value, u, k, exact_below, code, bins, cdf, columns, work, index,
     ``code`` and ``cdf`` are :func:`~daynight_aug.functional.cpu.poisson_tables` flattened
     (``bins`` u bins per code row, ``columns`` entries per CDF row); ``work`` (4, width)
     float32, ``index`` (4, width) int32, ``wide`` (4, width) float64 and ``at`` (width,) uint64
-    are work buffers.
+    are work buffers. After the code table's pass, a flag per element marks the ambiguous dark
+    ones and the bright ones, and :func:`.compress.append_where` lists each kind, 16 lanes at a
+    time.
 
     * Below ``exact_below`` (the dark elements), exact inversion ``X = min{k : F(k; lam) > u}``:
       the code table's cell of ``(lam, u)``, read for the whole row (the bright elements' rows
@@ -153,7 +157,7 @@ def shot_noise_(value, u, k, exact_below, code, bins, cdf, columns, work, index,
       it or more is bright.
     """
     lam, z, scratch, gathered = work[0], work[1], work[2], work[3]
-    cell, pending, bright = index[0], index[1], index[2]
+    cell, pending, bright, flags = index[0], index[1], index[2], index[3, :value.size]
     last_row = np.float32(code.size // bins - 1)
     u_bins = np.float32(bins)
     # each loop does one thing (vectorised; the gather apart from the arithmetic)
@@ -164,14 +168,11 @@ def shot_noise_(value, u, k, exact_below, code, bins, cdf, columns, work, index,
         cell[x] = code[cell[x]]
     for x in range(value.size):
         value[x] = np.float32(cell[x]) * k
-    n_pending = 0
-    n_bright = 0
-    for x in range(value.size):  # branch-free compaction: the ambiguous dark ones, the bright ones
+    for x in range(value.size):  # vectorised: which elements each later step takes
         is_dark = np.int32(lam[x] < exact_below)
-        pending[n_pending] = x
-        bright[n_bright] = x
-        n_pending += is_dark & np.int32(cell[x] < 0)
-        n_bright += np.int32(1) - is_dark
+        flags[x] = (is_dark & np.int32(cell[x] < 0)) * _AMBIGUOUS + (np.int32(1) - is_dark) * _BRIGHT
+    n_pending = append_where(flags, _AMBIGUOUS, pending)
+    n_bright = append_where(flags, _BRIGHT, bright)
     n_finish = 0
     for j in range(n_pending):  # the ambiguous cells: a step up the row, then a bounded series
         x = pending[j]
