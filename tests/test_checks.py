@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from daynight_aug import BrightnessPeak, DayToNight, DayToNightParams, ImagingNoise, ImagingNoiseParams, sample_seed
-from daynight_aug._checks import FINITE, HOST_CHECK_MAX, RESAMPLING_TOLERANCE, UNIT, Interval, check_image, check_values
+from daynight_aug._checks import FINITE, HOST_CHECK_MAX, RESAMPLING_TOLERANCE, UNIT, Interval, check_image, check_values, value_range
 from daynight_aug.transforms import BrightnessPeakParams
 from synthetic import blob_bank
 from test_rerender import scene
@@ -406,3 +406,20 @@ def test_check_values_names_the_first_bad_field_on_cpu_and_large_tensors():
         checks = {"a": (good, UNIT), "b": (large, UNIT), name: (bad, UNIT)}
         with pytest.raises(ValueError, match=rf"^{name}: expected finite values in \[0, 1\], got 1.5 at index \[{bad.numel() - 1}\]$"):
             check_values(checks)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.float32, torch.float64, torch.int32])
+def test_value_range_is_torch_aminmax_and_lets_nan_through_from_anywhere(dtype):
+    # numpy's reductions on the CPU floats, torch.aminmax for the rest (bfloat16, integers):
+    # the same exact values, a transposed view included, and NaN in either end wherever it is
+    x = (torch.rand(9, 7, generator=torch.Generator().manual_seed(3)) * 50).to(dtype).t()
+    lo, hi = torch.aminmax(x)
+    assert value_range(x) == (float(lo), float(hi))
+    if dtype.is_floating_point:
+        for at in [(0, 0), (3, 4), (6, 8)]:
+            y = x.clone()
+            y[at] = math.nan
+            assert all(math.isnan(v) for v in value_range(y))
+        y = x.clone()
+        y[2, 2] = -math.inf
+        assert value_range(y)[0] == -math.inf
