@@ -39,10 +39,9 @@ if numba is not None:
             lanes_i32, lanes_i1 = ir.VectorType(i32, LANES), ir.VectorType(i1, LANES)
             flags_data = context.make_array(signature.args[0])(context, builder, args[0]).data
             out_data = context.make_array(signature.args[3])(context, builder, args[3]).data
-            bit_value, start_value, count_value = (
-                context.cast(builder, value, ty, to)
-                for value, ty, to in zip((args[1], args[2], args[4]), (signature.args[1], signature.args[2], signature.args[4]), (types.int32, types.int64, types.int64))
-            )
+            bit_value = context.cast(builder, args[1], signature.args[1], types.int32)
+            start_value = context.cast(builder, args[2], signature.args[2], types.int64)
+            count_value = context.cast(builder, args[4], signature.args[4], types.int64)
 
             def splat(value):
                 vector = builder.insert_element(ir.Constant(lanes_i32, ir.Undefined), value, ir.Constant(i32, 0))
@@ -51,9 +50,8 @@ if numba is not None:
             block = builder.load(builder.bitcast(builder.gep(flags_data, [start_value]), lanes_i32.as_pointer()), align=4)
             mask = builder.icmp_unsigned("!=", builder.and_(block, splat(bit_value)), ir.Constant(lanes_i32, [0] * LANES))
             indices = builder.add(splat(builder.trunc(start_value, i32)), ir.Constant(lanes_i32, list(range(LANES))))
-            store = cgutils.get_or_insert_function(
-                builder.module, ir.FunctionType(ir.VoidType(), [lanes_i32, i32.as_pointer(), lanes_i1]), "llvm.masked.compressstore.v16i32",
-            )
+            store_type = ir.FunctionType(ir.VoidType(), [lanes_i32, i32.as_pointer(), lanes_i1])
+            store = cgutils.get_or_insert_function(builder.module, store_type, "llvm.masked.compressstore.v16i32")
             builder.call(store, [indices, builder.gep(out_data, [count_value]), mask])
             popcount = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i16, [i16]), "llvm.ctpop.i16")
             selected = builder.zext(builder.call(popcount, [builder.bitcast(mask, i16)]), i64)
