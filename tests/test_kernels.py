@@ -198,7 +198,7 @@ def test_kernel_poisson_counts_equal_the_torch_tables_in_both_regimes(exact_belo
     # finished in float64) and across the threshold into the Gaussian one; the counts must agree
     # exactly
     code, _ = cpu.poisson_tables(exact_below)
-    assert code.dtype == dtype and code.shape[1] == (1024 if dtype == np.int8 else 256)
+    assert code.dtype == dtype and code.shape[1] == (cpu.INT8_U_BINS if dtype == np.int8 else cpu.INT16_U_BINS)
     assert -1 - largest_count(exact_below) <= code.min() and code.max() <= largest_count(exact_below)
     gain = torch.tensor([0.5, 2.0])
     lam = torch.rand(2, 1, 256, 256, generator=gen(5)) ** 2 * (exact_below * 1.25)

@@ -102,15 +102,23 @@ def channels_last(tensor: torch.Tensor) -> np.ndarray:
 # -- noise (functional.noise, functional.isp) --------------------------------------------------
 
 
+# u bins of the kernel's code table: int8 at 1024 bins (2 MiB at exact_below = 64) where its
+# counts fit in int8, else int16 at 256. Of a night frame's elements 3.7 % against 7.7 % then fall
+# in ambiguous cells (each a short search of the CDF table); measured on Zen 5 with the table
+# read for the whole row: shot noise 2.16 ms against 2.49 (256 int16), 2.43 (1024 int16), 2.42
+# (2048 int8) at 768x256.
+INT8_U_BINS, INT16_U_BINS = 1024, 256
+
+
 @functools.lru_cache(maxsize=8)
 def poisson_tables(exact_below: float) -> tuple[np.ndarray, np.ndarray]:
     """``(code, cdf)`` for :func:`.kernels.noise.shot_noise_`: the code table of
-    :func:`~.poisson_tables.poisson_table_arrays` as int8 at 1024 u bins where its counts fit
-    in int8 (``exact_below`` up to about 80), else int16 at 256 bins (see
-    ``kernels.noise``), and its float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
+    :func:`~.poisson_tables.poisson_table_arrays` as int8 at :data:`INT8_U_BINS` u bins where its
+    counts fit in int8 (``exact_below`` up to about 80), else int16 at :data:`INT16_U_BINS`, and its
+    float64 CDF table (``cdf[j, c] = F(c - 7; lam_j)``)."""
     small = largest_count(exact_below) <= np.iinfo(np.int8).max
     # uncached: the int16 table at 1024 bins (4 MiB) is only the int8 one's source
-    code, cdf, _ = poisson_table_arrays.__wrapped__(float(exact_below), 1024 if small else 256)
+    code, cdf, _ = poisson_table_arrays.__wrapped__(float(exact_below), INT8_U_BINS if small else INT16_U_BINS)
     return code.astype(np.int8 if small else np.int16), cdf
 
 

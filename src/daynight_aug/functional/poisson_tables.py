@@ -42,7 +42,7 @@ def poisson_table_arrays(threshold: float, u_bins: int = TABLE_U_BINS) -> tuple[
 
     ``F`` is scipy's Poisson CDF in float64.
     """
-    rows = int(math.ceil(threshold / TABLE_LAMBDA_STEP)) + 2
+    rows = _table_rows(threshold)
     lam = np.arange(rows) * TABLE_LAMBDA_STEP
     k_max = int(threshold + 12 * math.sqrt(threshold) + 40)
     cdf = stats.poisson.cdf(np.arange(k_max)[None, :], lam[:, None])
@@ -66,5 +66,10 @@ def largest_count(threshold: float) -> int:
     """The largest count (and lower bracket) a code table of :func:`poisson_table_arrays` at
     ``threshold`` holds: ``X(u, lam)`` at the largest uniform and the largest tabulated mean
     (``X`` is non-decreasing in both), one more than scipy's quantile there for safety."""
-    rows = int(math.ceil(threshold / TABLE_LAMBDA_STEP)) + 2
-    return int(stats.poisson.ppf(1.0 - 2.0**-UNIFORM_BITS, (rows - 1) * TABLE_LAMBDA_STEP)) + 1
+    largest_mean = (_table_rows(threshold) - 1) * TABLE_LAMBDA_STEP
+    return int(stats.poisson.ppf(1.0 - 2.0**-UNIFORM_BITS, largest_mean)) + 1
+
+
+def _table_rows(threshold: float) -> int:
+    """Rows ``lam_j = j * step`` of the CDF behind the tables at ``threshold``: past it by two."""
+    return int(math.ceil(threshold / TABLE_LAMBDA_STEP)) + 2

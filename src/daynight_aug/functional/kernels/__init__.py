@@ -7,8 +7,8 @@ and cached on disk (``cache=True``: no compiler is needed at run time, and a war
 milliseconds); they release the GIL.
 
 The kernels work on numpy arrays and depend only on numpy, numba (with its llvmlite, in which
-intrinsics write their LLVM IR) and :mod:`daynight_aug.constants`; :mod:`daynight_aug.functional.cpu` hands them torch tensors and
-decides when they run.
+intrinsics write their LLVM IR) and :mod:`daynight_aug.constants`;
+:mod:`daynight_aug.functional.cpu` hands them torch tensors and decides when they run.
 """
 
 from __future__ import annotations

@@ -68,14 +68,6 @@ def tukey_quantile_(u, lam, a, b, out):
         out[i] = (out[i] - a[i]) / lam
 
 
-# The kernel's code table (:func:`daynight_aug.functional.cpu.poisson_tables`) is int8 at 1024
-# u bins (2 MiB at exact_below = 64) where its counts fit in int8, else int16 at 256 bins: of a
-# night frame's elements 3.7 % against 7.7 % then fall in ambiguous cells (each a short search of
-# the CDF table), and the table is read for a row's elements in one contiguous pass (measured on
-# Zen 5: the shot noise 2.9 -> 2.2 ms at 768x256, against 256 int16 bins read through the dark
-# elements' indices).
-
-
 _AMBIGUOUS, _BRIGHT = np.int32(1), np.int32(2)  # flag bits of shot_noise_'s elements
 _INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(9))
 # margin for float64 rounding in the three-term CDF series (its terms are below 1, each rounding
